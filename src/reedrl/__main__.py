@@ -1,0 +1,5 @@
+import sys
+
+from reedrl.interfaces.cli import main
+
+sys.exit(main())

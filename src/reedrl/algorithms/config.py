@@ -1,0 +1,64 @@
+"""Configuration of the PEBBLE preference-learning schedule (SPEC.md, "PEBBLE (SAC)")."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from reedrl.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class PebbleConfig:
+    """When and how feedback is asked for; used by ``algo=pebble`` (ignored by ``algo=sac``)."""
+
+    num_seed_steps: int = 1000
+    """Uniform-random actions at the start (SPEC.md / B-Pref ``num_seed_steps``)."""
+    num_unsup_steps: int = 9000
+    """Unsupervised state-entropy exploration after the seed steps (paper Sec. 5: 9000)."""
+    feedback: int = 500
+    """Total query budget (skipped queries count against it). Paper Table 1 headline: 500 DMC, 10k MetaWorld."""
+    queries_per_session: int = 50
+    """M, queries per feedback session; the presets set it from the paper's budget/M table (Table 4)."""
+    session_every: int = 20_000
+    """K, environment steps between feedback sessions (paper Table 4: 20k walker/cheetah)."""
+    segment_length: int = 50
+    """l, steps per queried segment (paper Table 4: 50 DMC, 25 MetaWorld)."""
+    teacher: str = "oracle"
+    """B-Pref synthetic teacher preset (paper Table 1: oracle)."""
+    teacher_overrides: dict[str, float] = field(default_factory=dict)
+    """Teacher scalars overriding the preset (beta, gamma, eps_mistake, eps_skip, eps_equal)."""
+    sampler: str = "disagreement"
+    """Query sampler (paper Appendix A: disagreement sampling for all experiments)."""
+    candidate_multiplier: int = 10
+    """Candidates drawn per query for uncertainty samplers (B-Pref ``large_batch`` = 10)."""
+    reset_updates: int = 100
+    """Extra SAC updates right after the critic reset (B-Pref ``reset_update``)."""
+    recent_episodes: int = 100
+    """Segments are drawn from this many most recent episodes (B-Pref keeps the last 100)."""
+    reference_episodes: int = 10
+    """The teacher's adaptive thresholds use the mean return of this many last episodes (B-Pref)."""
+    relabel_chunk: int = 65_536
+    """Transitions per chunk when relabelling the buffer with r_hat."""
+
+    def __post_init__(self) -> None:
+        for name in ("feedback", "queries_per_session", "session_every", "segment_length", "candidate_multiplier"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"pebble.{name} must be positive, got {getattr(self, name)}")
+        for name in ("num_seed_steps", "num_unsup_steps", "reset_updates"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"pebble.{name} must be >= 0, got {getattr(self, name)}")
+        if self.feedback < self.queries_per_session:
+            raise ConfigError(
+                f"pebble.feedback={self.feedback} is smaller than one session "
+                f"(pebble.queries_per_session={self.queries_per_session})"
+            )
+
+    @property
+    def first_session_step(self) -> int:
+        """Environment step at which the unsupervised phase ends and the first session runs."""
+        return self.num_seed_steps + self.num_unsup_steps
+
+    @property
+    def num_sessions(self) -> int:
+        """Sessions needed to spend the whole budget (the last one may be partial)."""
+        return -(-self.feedback // self.queries_per_session)

@@ -1,0 +1,74 @@
+"""Extension points of the PEBBLE loop.
+
+Auxiliary tasks (REED), alternative reward trainers (SURF, MRN) and reward bonuses (RUNE)
+plug in here instead of subclassing the loop:
+
+- a :class:`LoopHook` runs code at fixed points of a feedback session;
+- the reward trainer is a constructor argument of the loop (:class:`RewardTrainer`);
+- the reward the buffer is relabelled with is :meth:`LoopHook.relabel_fn`'s business when a
+  hook returns one (first hook wins), else the reward ensemble's mean.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from reedrl.data.preferences import PreferenceDataset
+    from reedrl.data.replay import ReplayBuffer, RewardFunction
+    from reedrl.rewards import RewardEnsemble
+
+
+@dataclass(frozen=True)
+class SessionContext:
+    """What a hook may look at during a feedback session (read the buffer, train the model)."""
+
+    step: int
+    session: int
+    buffer: ReplayBuffer
+    reward_model: RewardEnsemble
+    preferences: PreferenceDataset
+    rng: np.random.Generator
+
+
+class LoopHook:
+    """Base class with no-op hook points; override the ones you need. Each returns metrics."""
+
+    def before_reward_update(self, context: SessionContext) -> dict[str, float]:
+        """Runs before queries are selected (REED trains its SPR task here, paper Alg. 1)."""
+        return {}
+
+    def after_reward_update(self, context: SessionContext) -> dict[str, float]:
+        """Runs after the reward model is trained, before the buffer is relabelled."""
+        return {}
+
+    def relabel_fn(self, context: SessionContext) -> RewardFunction | None:
+        """A reward function to relabel the buffer with instead of the ensemble mean."""
+        return None
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class RewardTrainer(Protocol):
+    """Trains the reward model on the labelled preferences (B-Pref BT trainer, SURF, MRN...)."""
+
+    def train(
+        self,
+        obs_1: np.ndarray,
+        act_1: np.ndarray,
+        obs_2: np.ndarray,
+        act_2: np.ndarray,
+        labels: np.ndarray,
+        batch_size: int | None = None,
+    ) -> dict[str, float]: ...
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict) -> None: ...

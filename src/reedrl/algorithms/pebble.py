@@ -1,0 +1,321 @@
+"""The training loop: PEBBLE (Lee et al. 2021, Alg. 2; paper Alg. 1) and SAC on ground truth.
+
+``algo=sac`` is the same loop with no unsupervised phase and no feedback: the agent trains on
+the environment's reward. ``algo=pebble`` follows SPEC.md's timeline:
+
+1. ``num_seed_steps`` uniform-random actions;
+2. ``num_unsup_steps`` of SAC on the state-entropy intrinsic reward;
+3. first feedback session (uniform sampler), reward training, relabel of the whole buffer,
+   critic reset and ``reset_updates`` extra updates;
+4. a session every ``session_every`` (K) steps while feedback remains, each followed by a
+   relabel; SAC trains on r_hat throughout.
+
+Checkpoints are taken at episode boundaries only, so a resumed run restarts from a fresh
+``reset`` whose seed depends on the episode index: the continuation is exactly the run that
+was interrupted. Labels given after the last checkpoint are in the durable preference log and
+are reused, never asked again.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from reedrl.agents import SACAgent, StateEntropyReward
+from reedrl.algorithms.hooks import LoopHook, RewardTrainer, SessionContext
+from reedrl.data.preferences import PreferenceDataset
+from reedrl.data.replay import ReplayBuffer
+from reedrl.data.segments import SegmentPairs, Segments
+from reedrl.data.transitions import TransitionBatch
+from reedrl.experiments.config import RunConfig
+from reedrl.queries import make_sampler
+from reedrl.queries.base import QuerySampler
+from reedrl.rewards import RewardEnsemble
+from reedrl.teachers.base import Teacher
+from reedrl.utils.rng import derive_seed
+
+
+@dataclass
+class LoopState:
+    """Counters of the loop; saved in every checkpoint."""
+
+    step: int = 0
+    episode: int = 0
+    sessions: int = 0
+    feedback_used: int = 0
+    feedback_labelled: int = 0
+    evaluations: int = 0
+    last_checkpoint_step: int = 0
+    reward_accuracy: float = math.nan
+    last_eval_return: float = math.nan
+    last_eval_success: float = math.nan
+    wall_time: float = 0.0
+
+
+@dataclass
+class LoopComponents:
+    """Everything the loop composes. Preference parts are None for ``algo=sac``."""
+
+    config: RunConfig
+    env: gym.Env
+    eval_env: gym.Env
+    agent: SACAgent
+    buffer: ReplayBuffer
+    device: torch.device
+    rngs: dict[str, np.random.Generator]
+    entropy: StateEntropyReward | None = None
+    reward_model: RewardEnsemble | None = None
+    reward_trainer: RewardTrainer | None = None
+    teacher: Teacher | None = None
+    sampler: QuerySampler | None = None
+    preferences: PreferenceDataset | None = None
+    hooks: list[LoopHook] = field(default_factory=list)
+
+    @property
+    def learns_reward(self) -> bool:
+        return self.config.algo == "pebble"
+
+
+Callback = Callable[[str, LoopState, dict[str, Any]], None]
+"""Called with an event name (``step``, ``episode``, ``eval``, ``session``, ``checkpoint``)."""
+
+
+class PebbleLoop:
+    """Runs the loop over :class:`LoopComponents`; the state is in :attr:`state`."""
+
+    def __init__(self, parts: LoopComponents, state: LoopState, callback: Callback) -> None:
+        self.parts, self.state, self.emit = parts, state, callback
+        self.config = parts.config
+        self._uniform = make_sampler("uniform")
+        self._device_states: torch.Tensor | None = None
+        self._device_states_len = 0
+
+    # ================================================================== the loop
+    def run(self) -> LoopState:
+        p, s, cfg = self.parts, self.state, self.config
+        pebble = cfg.pebble
+        obs: np.ndarray | None = None
+        episode_return = 0.0
+        episode_success = 0.0
+        started = time.perf_counter() - s.wall_time
+        while s.step < cfg.steps:
+            # ---------------------------------------------------- episode boundary
+            if obs is None:
+                s.wall_time = time.perf_counter() - started
+                self._maybe_evaluate()
+                if s.step - s.last_checkpoint_step >= cfg.checkpoint_every:
+                    s.last_checkpoint_step = s.step
+                    self.emit("checkpoint", s, {})
+                obs, _ = p.env.reset(seed=derive_seed(cfg.seed, "train-episode", s.episode))
+                episode_return, episode_success = 0.0, 0.0
+
+            # ---------------------------------------------------- feedback (PEBBLE)
+            if p.learns_reward:
+                if s.step == pebble.first_session_step:
+                    self._feedback_session(first=True)
+                    p.agent.reset_critic()  # SPEC: new critic, target and optimiser; actor kept
+                    for _ in range(pebble.reset_updates):
+                        p.agent.update(self._sample_batch(), s.step)
+                elif (
+                    s.step > pebble.first_session_step
+                    and s.feedback_used < pebble.feedback
+                    and (s.step - pebble.first_session_step) % pebble.session_every == 0
+                ):
+                    self._feedback_session(first=False)
+
+            # ---------------------------------------------------- act
+            if s.step < pebble.num_seed_steps:
+                action = p.rngs["actions"].uniform(-1.0, 1.0, size=p.env.action_space.shape).astype(np.float32)
+            else:
+                action = p.agent.act(obs, deterministic=False)
+
+            # ---------------------------------------------------- update the agent
+            if s.step >= pebble.num_seed_steps:
+                if p.learns_reward and s.step < pebble.first_session_step:
+                    metrics = p.agent.update(self._sample_batch(intrinsic=True), s.step)
+                else:
+                    metrics = p.agent.update(self._sample_batch(), s.step)
+                self.emit("update", s, metrics)
+
+            # ---------------------------------------------------- step the environment
+            next_obs, true_reward, terminated, truncated, info = p.env.step(action)
+            if not p.learns_reward:
+                reward = float(true_reward)
+            elif p.reward_model is not None and s.sessions > 0:
+                reward = float(p.reward_model.predict(obs[None], action[None])[0])
+            else:
+                reward = 0.0  # overwritten by the relabel after the first session
+            done = terminated or truncated
+            p.buffer.add(obs, action, reward, float(true_reward), next_obs, terminated, done)
+            episode_return += float(true_reward)
+            episode_success = max(episode_success, float(info.get("success", 0.0)))
+            obs = next_obs
+            s.step += 1
+            self.emit("step", s, {})
+            if done:
+                s.episode += 1
+                self.emit("episode", s, {"episode_return": episode_return, "episode_success": episode_success})
+                obs = None
+
+        s.wall_time = time.perf_counter() - started
+        self._maybe_evaluate(final=True)
+        return s
+
+    # ================================================================== pieces
+    def _sample_batch(self, intrinsic: bool = False) -> TransitionBatch:
+        p = self.parts
+        data = p.buffer.sample(self.config.sac.batch_size, p.rngs["replay"])
+        batch = TransitionBatch.from_numpy(**data, device=p.device)
+        if intrinsic:
+            assert p.entropy is not None
+            rewards = p.entropy(batch.next_obs, self._buffered_states())
+            batch = TransitionBatch(batch.obs, batch.actions, rewards, batch.next_obs, batch.not_terminated)
+        return batch
+
+    def _buffered_states(self) -> torch.Tensor:
+        """All buffered observations as a tensor on the device (a view on CPU, an
+        incrementally grown mirror on CUDA) -- the k-NN reference set of PEBBLE's entropy."""
+        buffer = self.parts.buffer
+        size = len(buffer)
+        if self.parts.device.type == "cpu":
+            return torch.from_numpy(buffer.obs[:size])
+        if self._device_states is None or self._device_states.shape[0] < size:
+            grown = torch.empty((max(size, self.config.pebble.first_session_step), buffer.obs_dim), device=self.parts.device)
+            if self._device_states is not None:
+                grown[: self._device_states_len] = self._device_states[: self._device_states_len]
+            self._device_states = grown
+        if self._device_states_len < size:
+            new = torch.from_numpy(buffer.obs[self._device_states_len : size])
+            self._device_states[self._device_states_len : size] = new.to(self.parts.device)
+            self._device_states_len = size
+        return self._device_states[:size]
+
+    def _context(self) -> SessionContext:
+        p = self.parts
+        assert p.reward_model is not None and p.preferences is not None
+        return SessionContext(self.state.step, self.state.sessions, p.buffer, p.reward_model, p.preferences, p.rngs["hooks"])
+
+    def _feedback_session(self, first: bool) -> None:
+        """Select M queries, label them (reusing stored labels), train r_hat, relabel the buffer."""
+        p, s, pebble = self.parts, self.state, self.config.pebble
+        assert p.reward_model is not None and p.reward_trainer is not None
+        assert p.teacher is not None and p.preferences is not None and p.sampler is not None
+        metrics: dict[str, float] = {}
+        for hook in p.hooks:
+            metrics.update(hook.before_reward_update(self._context()))
+
+        returns = p.buffer.recent_episode_returns(pebble.reference_episodes)
+        if len(returns):
+            p.teacher.update_reference(mean_episode_return=float(returns.mean()))
+
+        num_queries = min(pebble.queries_per_session, pebble.feedback - s.feedback_used)
+        sampler = self._uniform if first else p.sampler
+        candidates = self._draw_candidates(num_queries * sampler.candidate_multiplier)
+        index = sampler.select(
+            candidates, num_queries, p.rngs["sampler"], p.reward_model.preference_probabilities, self._labelled_pairs()
+        )
+        queries = candidates.subset(index)
+        labels = self._label(queries)
+
+        s.feedback_used += num_queries
+        s.feedback_labelled += int(np.count_nonzero(~np.isnan(labels)))
+        if p.preferences.num_labelled > 0:
+            arrays = p.preferences.training_arrays()
+            metrics.update(p.reward_trainer.train(*arrays, batch_size=self.config.reward.batch_size or num_queries))
+            s.reward_accuracy = float(metrics.get("reward/accuracy", math.nan))
+        for hook in p.hooks:
+            metrics.update(hook.after_reward_update(self._context()))
+
+        relabel = next((fn for h in p.hooks if (fn := h.relabel_fn(self._context())) is not None), None)
+        p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk)
+        s.sessions += 1
+        metrics.update(
+            {
+                "feedback/used": s.feedback_used,
+                "feedback/labelled": s.feedback_labelled,
+                "feedback/session_skipped": float(np.isnan(labels).sum()),
+            }
+        )
+        self.emit("session", s, metrics)
+
+    def _draw_candidates(self, count: int) -> SegmentPairs:
+        p, pebble = self.parts, self.config.pebble
+        segments = p.buffer.sample_segments(2 * count, pebble.segment_length, p.rngs["segments"], pebble.recent_episodes)
+        return SegmentPairs(segments.subset(np.arange(count)), segments.subset(np.arange(count, 2 * count)))
+
+    def _labelled_pairs(self) -> SegmentPairs | None:
+        """Already-labelled queries as pairs (k-center samplers measure distances to them)."""
+        p = self.parts
+        assert p.preferences is not None
+        if p.preferences.num_labelled == 0:
+            return None
+        obs_1, act_1, obs_2, act_2, _ = p.preferences.training_arrays()
+
+        def segments(obs: np.ndarray, act: np.ndarray) -> Segments:
+            n, length = obs.shape[:2]
+            return Segments(obs, act, np.zeros((n, length), np.float32), np.zeros(n, np.int64))
+
+        return SegmentPairs(segments(obs_1, act_1), segments(obs_2, act_2))
+
+    def _label(self, queries: SegmentPairs) -> np.ndarray:
+        """Labels for ``queries``: stored ones (from before a crash) first, the teacher for the rest.
+
+        A synthetic teacher is asked for the whole session even when some labels are stored, so
+        its random stream advances as in the uninterrupted run; a costly (human) teacher is only
+        asked for the missing ones.
+        """
+        p, s = self.parts, self.state
+        assert p.teacher is not None and p.preferences is not None
+        stored = p.preferences.session_labels(s.sessions)
+        num_stored = min(len(stored), len(queries))
+        if num_stored == len(queries) and p.teacher.costly:
+            return stored[: len(queries)].copy()
+        if p.teacher.costly:
+            missing = queries.subset(np.arange(num_stored, len(queries)))
+            fresh = p.teacher.label(missing.first.true_rewards, missing.second.true_rewards)
+            labels = np.concatenate([stored[:num_stored], fresh])
+        else:
+            labels = p.teacher.label(queries.first.true_rewards, queries.second.true_rewards)
+            labels[:num_stored] = stored[:num_stored]
+        if num_stored < len(queries):
+            new = queries.subset(np.arange(num_stored, len(queries)))
+            p.preferences.append(new, labels[num_stored:], step=s.step, session=s.sessions, teacher=p.teacher.name)
+        return labels
+
+    def _maybe_evaluate(self, final: bool = False) -> None:
+        s, cfg = self.state, self.config
+        due = s.step >= (s.evaluations + 1) * cfg.eval_every
+        if not due and not (final and s.evaluations * cfg.eval_every < s.step):
+            return
+        returns, successes = self.evaluate()
+        s.evaluations = max(s.evaluations + 1, s.step // cfg.eval_every)
+        s.last_eval_return = float(np.mean(returns))
+        s.last_eval_success = float(np.mean(successes))
+        self.emit("eval", s, {"returns": returns, "successes": successes})
+
+    def evaluate(self) -> tuple[np.ndarray, np.ndarray]:
+        """``eval_episodes`` deterministic episodes: ground-truth returns and success flags."""
+        p, cfg = self.parts, self.config
+        returns, successes = [], []
+        for episode in range(cfg.eval_episodes):
+            obs, _ = p.eval_env.reset(seed=derive_seed(cfg.seed, "eval", self.state.evaluations, episode))
+            total, success, done = 0.0, 0.0, False
+            while not done:
+                obs, reward, terminated, truncated, info = p.eval_env.step(p.agent.act(obs, deterministic=True))
+                total += float(reward)
+                success = max(success, float(info.get("success", 0.0)))
+                done = terminated or truncated
+            returns.append(total)
+            successes.append(success)
+        return np.asarray(returns), np.asarray(successes)
+
+
+def state_to_dict(state: LoopState) -> dict[str, Any]:
+    return asdict(state)

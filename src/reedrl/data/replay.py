@@ -1,0 +1,171 @@
+"""Replay buffer with episode bookkeeping, whole-buffer relabelling and segment sampling."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from reedrl.data.segments import Segments
+from reedrl.errors import ConfigError
+
+RewardFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""Maps ``obs (N, obs_dim)``, ``actions (N, act_dim)`` to rewards ``(N,)``."""
+
+_ARRAYS = ("obs", "actions", "rewards", "true_rewards", "next_obs", "terminated")
+
+
+class ReplayBuffer:
+    """A ring buffer of transitions stored as numpy arrays.
+
+    Besides the usual ``(s, a, r, s', terminated)`` it keeps the ground-truth reward (for the
+    teacher; the agent trains on ``rewards``, which PEBBLE overwrites with r_hat) and where each
+    episode starts, so segments can be drawn from recent complete episodes (SPEC.md, "Query
+    selection"). Episodes are contiguous modulo the capacity.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int) -> None:
+        if capacity <= 0:
+            raise ConfigError(f"replay capacity must be positive, got {capacity}")
+        self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros((capacity, act_dim), dtype=np.float32)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.true_rewards = np.zeros(capacity, dtype=np.float32)
+        self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.total_added = 0
+        # Complete episodes as (global index of first step, length); global = count since creation.
+        self._episodes: list[tuple[int, int]] = []
+        self._episode_start = 0
+
+    # ------------------------------------------------------------------ writing
+    def __len__(self) -> int:
+        return min(self.total_added, self.capacity)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: float,
+        true_reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        episode_end: bool,
+    ) -> None:
+        """Store one transition; ``episode_end`` (terminated or truncated) closes the episode."""
+        i = self.total_added % self.capacity
+        self.obs[i] = obs
+        self.actions[i] = action
+        self.rewards[i] = reward
+        self.true_rewards[i] = true_reward
+        self.next_obs[i] = next_obs
+        self.terminated[i] = terminated
+        self.total_added += 1
+        if episode_end:
+            self._episodes.append((self._episode_start, self.total_added - self._episode_start))
+            self._episode_start = self.total_added
+            self._drop_overwritten_episodes()
+
+    def _drop_overwritten_episodes(self) -> None:
+        oldest_kept = self.total_added - self.capacity
+        first_valid = 0
+        while first_valid < len(self._episodes) and self._episodes[first_valid][0] < oldest_kept:
+            first_valid += 1
+        if first_valid:
+            del self._episodes[:first_valid]
+
+    def relabel(self, reward_fn: RewardFunction, chunk_size: int = 65_536) -> None:
+        """Overwrite ``rewards`` of every stored transition with ``reward_fn`` (wrap included).
+
+        B-Pref stops at the write index once the buffer has wrapped; we relabel all of it.
+        """
+        size = len(self)
+        for start in range(0, size, chunk_size):
+            stop = min(start + chunk_size, size)
+            self.rewards[start:stop] = reward_fn(self.obs[start:stop], self.actions[start:stop])
+
+    # ------------------------------------------------------------------ reading
+    def sample_indices(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
+        """``batch_size`` indices drawn uniformly with replacement from the stored transitions."""
+        if len(self) == 0:
+            raise RuntimeError("cannot sample from an empty replay buffer")
+        return rng.integers(0, len(self), size=batch_size)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """A uniform minibatch as a dict of arrays (``obs, actions, rewards, next_obs, not_terminated``)."""
+        index = self.sample_indices(batch_size, rng)
+        return {
+            "obs": self.obs[index],
+            "actions": self.actions[index],
+            "rewards": self.rewards[index],
+            "next_obs": self.next_obs[index],
+            "not_terminated": 1.0 - self.terminated[index],
+        }
+
+    @property
+    def num_episodes(self) -> int:
+        """Complete episodes still fully stored."""
+        return len(self._episodes)
+
+    def recent_episode_returns(self, count: int) -> np.ndarray:
+        """Ground-truth returns of the last ``count`` complete stored episodes."""
+        returns = [self._episode_true_rewards(start, length).sum() for start, length in self._episodes[-count:]]
+        return np.asarray(returns, dtype=np.float64)
+
+    def _episode_true_rewards(self, start: int, length: int) -> np.ndarray:
+        return self.true_rewards[(start + np.arange(length)) % self.capacity]
+
+    def sample_segments(
+        self, count: int, length: int, rng: np.random.Generator, recent_episodes: int = 100
+    ) -> Segments:
+        """``count`` segments of ``length`` steps from the last ``recent_episodes`` complete episodes.
+
+        Episode uniform, start offset uniform in ``[0, T - length]`` (SPEC.md: no clamping to the
+        episode end, which would over-sample ends as the ml-reed fork does).
+        """
+        episodes = [e for e in self._episodes[-recent_episodes:] if e[1] >= length]
+        if not episodes:
+            raise RuntimeError(f"no complete episode of at least {length} steps in the buffer")
+        table = np.asarray(episodes, dtype=np.int64)
+        chosen = table[rng.integers(0, len(table), size=count)]
+        offsets = rng.integers(0, chosen[:, 1] - length + 1)
+        global_starts = chosen[:, 0] + offsets
+        index = (global_starts[:, None] + np.arange(length)[None, :]) % self.capacity
+        return Segments(
+            obs=self.obs[index],
+            actions=self.actions[index],
+            true_rewards=self.true_rewards[index],
+            start_indices=index[:, 0],
+        )
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, directory: Path) -> None:
+        """Write the stored part of the buffer into ``directory`` (created)."""
+        directory.mkdir(parents=True, exist_ok=True)
+        size = len(self)
+        for name in _ARRAYS:
+            np.save(directory / f"{name}.npy", getattr(self, name)[:size])
+        meta = {
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "capacity": self.capacity,
+            "total_added": self.total_added,
+            "episodes": self._episodes,
+            "episode_start": self._episode_start,
+        }
+        (directory / "meta.json").write_text(json.dumps(meta))
+
+    @classmethod
+    def load(cls, directory: Path) -> ReplayBuffer:
+        meta = json.loads((directory / "meta.json").read_text())
+        buffer = cls(meta["obs_dim"], meta["act_dim"], meta["capacity"])
+        for name in _ARRAYS:
+            stored = np.load(directory / f"{name}.npy")
+            getattr(buffer, name)[: len(stored)] = stored
+        buffer.total_added = meta["total_added"]
+        buffer._episodes = [tuple(e) for e in meta["episodes"]]
+        buffer._episode_start = meta["episode_start"]
+        return buffer

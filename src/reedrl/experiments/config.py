@@ -1,0 +1,169 @@
+"""The resolved configuration of one run, and dotted-key overrides (``sac.actor_lr=1e-3``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+import yaml
+
+from reedrl.agents import SACConfig
+from reedrl.algorithms.config import PebbleConfig
+from reedrl.errors import ConfigError
+from reedrl.rewards import RewardModelConfig
+
+ALGORITHMS = ("sac", "pebble")
+"""``sac``: SAC on the ground-truth reward (the normalised-return reference); ``pebble``: PEBBLE."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines a run. Saved as ``config.json`` in the run directory."""
+
+    task: str
+    """Canonical task name, e.g. ``dmc/walker-walk`` or ``metaworld/button-press-v3``."""
+    algo: str = "pebble"
+    """``sac`` (ground-truth reward) or ``pebble`` (preference-learned reward)."""
+    seed: int = 0
+    """The run seed; every component's random stream is derived from it."""
+    steps: int = 500_000
+    """Environment steps (paper Table 3: 500k, 1M quadruped and sweep-into)."""
+    device: str = "auto"
+    """``auto`` (CUDA when present), ``cpu`` or ``cuda[:N]``."""
+    episode_length: int | None = None
+    """Override of the task's time limit (None: the suite's, 1000 DMC / 500 MetaWorld)."""
+    eval_every: int = 10_000
+    """Evaluate every this many steps (SPEC.md / B-Pref: 10k)."""
+    eval_episodes: int = 10
+    """Deterministic evaluation episodes per evaluation (SPEC.md / B-Pref: 10)."""
+    checkpoint_every: int = 10_000
+    """Checkpoint at the first episode end after this many steps since the last one."""
+    replay_capacity: int | None = None
+    """Replay buffer size (None: ``steps``, as B-Pref's ``replay_buffer_capacity``)."""
+    threads: int | None = None
+    """torch intra-op threads (None: torch's default)."""
+    sac: SACConfig = field(default_factory=SACConfig)
+    reward: RewardModelConfig = field(default_factory=RewardModelConfig)
+    pebble: PebbleConfig = field(default_factory=PebbleConfig)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ConfigError(f"unknown algo {self.algo!r}; valid choices: {', '.join(ALGORITHMS)}")
+        for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.replay_capacity is not None and self.replay_capacity <= 0:
+            raise ConfigError(f"replay_capacity must be positive, got {self.replay_capacity}")
+        if self.episode_length is not None and self.episode_length <= 0:
+            raise ConfigError(f"episode_length must be positive, got {self.episode_length}")
+        _check_learning_rates(self)
+
+    @property
+    def capacity(self) -> int:
+        return self.replay_capacity if self.replay_capacity is not None else self.steps
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        return _build(cls, data, prefix="")
+
+
+def _check_learning_rates(config: Any, prefix: str = "") -> None:
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):
+            _check_learning_rates(value, f"{prefix}{f.name}.")
+        elif (f.name == "lr" or f.name.endswith("_lr")) and isinstance(value, (int, float)) and value <= 0:
+            raise ConfigError(f"{prefix}{f.name} must be positive, got {value}")
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ConfigError(f"unknown config key {prefix}{sorted(unknown)[0]}; valid keys: {', '.join(sorted(names))}")
+    kwargs = {}
+    for name, value in data.items():
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint) and isinstance(value, dict):
+            kwargs[name] = _build(hint, value, f"{prefix}{name}.")
+        else:
+            kwargs[name] = _coerce(value, hint, f"{prefix}{name}")
+    return cls(**kwargs)
+
+
+def _coerce(value: Any, hint: Any, key: str) -> Any:
+    """Coerce JSON/YAML/CLI values to the field's type (tuples from lists, ints to floats)."""
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        hint = next(a for a in args if a is not type(None))
+        origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is tuple and isinstance(value, (list, tuple)):
+        return tuple(_coerce(v, args[0], key) for v in value)
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key} expects a mapping, got {value!r}")
+        return dict(value)
+    if hint is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} expects true/false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ConfigError(f"{key} expects an integer, got {value!r}")
+        return value
+    if hint is str and not isinstance(value, str):
+        raise ConfigError(f"{key} expects a string, got {value!r}")
+    return value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"sac.actor_lr=1e-3"`` -> ``("sac.actor_lr", 0.001)`` (values parsed as YAML)."""
+    if "=" not in text:
+        raise ConfigError(f"override {text!r} must look like key=value (e.g. sac.actor_lr=1e-3)")
+    key, raw = text.split("=", 1)
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        value = raw
+    # YAML reads 1e-3 as a string (it wants 1.0e-3); accept the usual float spellings.
+    if isinstance(value, str):
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    return key.strip(), value
+
+
+def nested_update(data: dict[str, Any], dotted: dict[str, Any]) -> dict[str, Any]:
+    """Apply ``{"sac.actor_lr": 1e-3}``-style overrides to a nested dict (a copy)."""
+    result = json.loads(json.dumps(data))
+    for key, value in dotted.items():
+        parts = key.split(".")
+        node = result
+        for i, part in enumerate(parts[:-1]):
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(f"unknown config key {'.'.join(parts[: i + 1])} (in override {key})")
+            node = node[part]
+        if parts[-1] not in node:
+            valid = ", ".join(sorted(node))
+            raise ConfigError(f"unknown config key {key}; valid keys here: {valid}")
+        node[parts[-1]] = value
+    return result

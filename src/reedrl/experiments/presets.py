@@ -1,0 +1,128 @@
+"""Per-task defaults from the paper's tables, each value with its source.
+
+Resolution order (later wins): dataclass defaults -> suite defaults -> task preset -> profile
+-> CLI flags -> ``--set key=value`` overrides. The resolved config is saved with every run.
+
+Sources: "Paper T3" = Table 3 (SAC/PPO train hyper-parameters), "Paper T4" = Table 4
+(PEBBLE/PrefPPO), "Paper T6" = Table 6 (architectures), "SPEC" = ../shared/SPEC.md
+(B-Pref values the paper leaves to its references).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from reedrl.envs import canonical_task_name
+from reedrl.errors import ConfigError, UnknownNameError
+from reedrl.experiments.config import RunConfig, nested_update
+
+# Feedback budget -> queries per session M (Paper T4). Keys are total queries.
+QUERIES_PER_SESSION: dict[str, dict[int, int]] = {
+    "dmc": {1000: 100, 500: 50, 200: 20, 100: 10, 50: 5},
+    "metaworld": {20_000: 100, 10_000: 50, 5000: 25, 2500: 12},
+}
+
+SUITE_DEFAULTS: dict[str, dict[str, Any]] = {
+    "dmc": {
+        "steps": 500_000,  # Paper T3: total timesteps 500k
+        "sac.hidden_units": 1024,  # Paper T6: SAC 1024 units (DMC)
+        "sac.hidden_layers": 2,  # Paper T6: SAC 2 hidden layers (DMC)
+        "sac.batch_size": 512,  # Paper T3: 512 (DMC); B-Pref uses 1024 (SPEC): set sac.batch_size=1024
+        "sac.actor_lr": 5e-4,  # Paper T3: 5e-4 walker (the generic DMC default)
+        "sac.critic_lr": 5e-4,  # Paper T3
+        "reward.max_epochs": 50,  # SPEC: B-Pref reward_update 50 (DMC)
+        "pebble.feedback": 500,  # Paper Table 1 headline amount
+        "pebble.queries_per_session": 50,  # Paper T4: 500/50
+        "pebble.session_every": 20_000,  # Paper T4: K = 20k walker, cheetah
+        "pebble.segment_length": 50,  # Paper T4: l = 50 (DMC)
+    },
+    "metaworld": {
+        "steps": 500_000,  # Paper T3: total timesteps 500k (button press)
+        "sac.hidden_units": 256,  # Paper T6: SAC 256 units (MetaWorld)
+        "sac.hidden_layers": 3,  # Paper T6: SAC 3 hidden layers (MetaWorld)
+        "sac.batch_size": 1024,  # Paper T3: 1024 (MetaWorld); B-Pref uses 512 (SPEC)
+        "sac.actor_lr": 3e-4,  # Paper T3: 3e-4 (MetaWorld)
+        "sac.critic_lr": 3e-4,  # Paper T3
+        "reward.max_epochs": 10,  # SPEC: B-Pref reward_update 10 (MetaWorld)
+        "pebble.feedback": 10_000,  # Paper Table 1 headline amount
+        "pebble.queries_per_session": 50,  # Paper T4: 10k/50
+        "pebble.session_every": 5000,  # Paper T4: K = 5k (MetaWorld)
+        "pebble.segment_length": 25,  # Paper T4: l = 25 (MetaWorld); B-Pref scripts use 50 (SPEC)
+    },
+}
+
+TASK_PRESETS: dict[str, dict[str, Any]] = {
+    "dmc/walker-walk": {"sac.actor_lr": 5e-4, "sac.critic_lr": 5e-4},  # Paper T3: 5e-4 walker
+    "dmc/cheetah-run": {"sac.actor_lr": 1e-3, "sac.critic_lr": 1e-3},  # Paper T3: 1e-3 cheetah
+    "dmc/quadruped-walk": {
+        "sac.actor_lr": 1e-4,  # Paper T3: 1e-4 quadruped
+        "sac.critic_lr": 1e-4,  # Paper T3
+        "steps": 1_000_000,  # Paper T3: 1M quadruped
+        "pebble.session_every": 30_000,  # Paper T4: K = 30k quadruped
+    },
+    "metaworld/button-press-v3": {},
+    "metaworld/sweep-into-v3": {"steps": 1_000_000},  # Paper T3: 1M sweep into
+    "metaworld/drawer-open-v3": {},
+    "metaworld/drawer-close-v3": {},
+    "metaworld/window-open-v3": {},
+    "metaworld/door-open-v3": {},
+}
+"""The paper's nine tasks. Any other suite task runs with its suite's defaults."""
+
+PROFILES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    # A few-minute CPU demo, not a result: small networks, a short schedule, 2 sessions.
+    "demo": {
+        "steps": 8000,
+        "episode_length": 500,
+        "eval_every": 4000,
+        "eval_episodes": 2,
+        "checkpoint_every": 4000,
+        "sac.hidden_units": 256,
+        "sac.hidden_layers": 2,
+        "sac.batch_size": 256,
+        "pebble.num_seed_steps": 1000,
+        "pebble.num_unsup_steps": 2000,
+        "pebble.feedback": 60,
+        "pebble.queries_per_session": 20,
+        "pebble.session_every": 2000,
+        "pebble.segment_length": 50,
+        "reward.max_epochs": 20,
+    },
+}
+"""Named bundles of overrides: ``paper`` (default, the paper's settings) and ``demo``."""
+
+
+def resolve_config(
+    task: str,
+    algo: str = "pebble",
+    profile: str = "paper",
+    overrides: dict[str, Any] | None = None,
+) -> RunConfig:
+    """Build the run config for ``task`` from the presets, a profile and dotted overrides.
+
+    Setting ``pebble.feedback`` without ``pebble.queries_per_session`` picks M from the paper's
+    table for that amount, and fails naming both fields when the amount is not in the table.
+    """
+    name = canonical_task_name(task)
+    suite = name.split("/", 1)[0]
+    if profile not in PROFILES:
+        raise UnknownNameError("profile", profile, PROFILES)
+    layers = {**SUITE_DEFAULTS[suite], **TASK_PRESETS.get(name, {}), **PROFILES[profile]}
+    user = dict(overrides or {})
+    if "pebble.feedback" in user and "pebble.queries_per_session" not in user:
+        user["pebble.queries_per_session"] = _queries_for(suite, user["pebble.feedback"])
+    base = RunConfig(task=name, algo="sac").to_dict()
+    merged = nested_update(base, {**layers, **user, "algo": algo, "task": name})
+    return RunConfig.from_dict(merged)
+
+
+def _queries_for(suite: str, feedback: Any) -> int:
+    table = QUERIES_PER_SESSION[suite]
+    if feedback in table:
+        return table[feedback]
+    amounts = ", ".join(str(k) for k in sorted(table))
+    raise ConfigError(
+        f"pebble.feedback={feedback} is not one of the paper's {suite} amounts ({amounts}); "
+        "set pebble.queries_per_session (M) explicitly"
+    )

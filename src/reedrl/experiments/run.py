@@ -1,0 +1,226 @@
+"""Build a run from its config, train it, checkpoint it, resume it."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from reedrl.agents import SACAgent, StateEntropyReward
+from reedrl.algorithms.pebble import LoopComponents, LoopState, PebbleLoop
+from reedrl.data.preferences import PreferenceDataset
+from reedrl.data.replay import ReplayBuffer
+from reedrl.envs import make_env
+from reedrl.errors import RunDirectoryError
+from reedrl.experiments.config import RunConfig
+from reedrl.experiments.logger import RunLogger
+from reedrl.experiments.rundir import RunDirectory
+from reedrl.queries import make_sampler
+from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble
+from reedrl.teachers import make_teacher
+from reedrl.utils.device import resolve_device
+from reedrl.utils.rng import derive_seed, numpy_generator, torch_generator
+
+RNG_STREAMS = ("actions", "replay", "segments", "sampler", "hooks")
+UPDATE_LOG_EVERY = 1000
+
+
+def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> LoopComponents:
+    """Instantiate every component of the run; seeding happens here and only here."""
+    device = resolve_device(config.device)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    env = make_env(config.task, seed=derive_seed(config.seed, "env"), episode_length=config.episode_length)
+    eval_env = make_env(config.task, seed=derive_seed(config.seed, "eval-env"), episode_length=config.episode_length)
+    obs_dim = int(env.observation_space.shape[0])
+    act_dim = int(env.action_space.shape[0])
+    agent = SACAgent(obs_dim, act_dim, config.sac, device=device, generator=torch_generator(config.seed, "sac", device=device))
+    parts = LoopComponents(
+        config=config,
+        env=env,
+        eval_env=eval_env,
+        agent=agent,
+        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity),
+        device=device,
+        rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
+    )
+    if config.algo == "pebble":
+        pebble = config.pebble
+        parts.entropy = StateEntropyReward(k=5, device=device)
+        parts.reward_model = RewardEnsemble(
+            obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
+        )
+        parts.reward_trainer = PreferenceRewardTrainer(parts.reward_model, config.reward, rng=numpy_generator(config.seed, "reward-trainer"))
+        parts.teacher = make_teacher(
+            pebble.teacher,
+            segment_length=pebble.segment_length,
+            episode_length=env.episode_length,
+            seed=derive_seed(config.seed, "teacher"),
+            **pebble.teacher_overrides,
+        )
+        parts.sampler = make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
+        if resume and run_dir.preferences_path.exists():
+            parts.preferences = PreferenceDataset.open(run_dir.preferences_path)
+        else:
+            parts.preferences = PreferenceDataset.create(run_dir.preferences_path, obs_dim, act_dim, pebble.segment_length)
+    return parts
+
+
+def _component_states(parts: LoopComponents, state: LoopState) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "loop": vars(state).copy(),
+        "agent": parts.agent.state_dict(),
+        "rngs": {name: rng.bit_generator.state for name, rng in parts.rngs.items()},
+        "hooks": [h.state_dict() for h in parts.hooks],
+    }
+    if parts.learns_reward:
+        assert parts.entropy and parts.reward_model and parts.reward_trainer and parts.teacher
+        out["entropy"] = parts.entropy.state_dict()
+        out["reward_model"] = parts.reward_model.state_dict()
+        out["reward_trainer"] = parts.reward_trainer.state_dict()
+        out["teacher"] = parts.teacher.state_dict()
+    return out
+
+
+def _restore(parts: LoopComponents, saved: dict[str, Any]) -> LoopState:
+    parts.agent.load_state_dict(saved["agent"])
+    for name, rng_state in saved["rngs"].items():
+        parts.rngs[name].bit_generator.state = rng_state
+    for hook, hook_state in zip(parts.hooks, saved["hooks"], strict=True):
+        hook.load_state_dict(hook_state)
+    if parts.learns_reward:
+        assert parts.entropy and parts.reward_model and parts.reward_trainer and parts.teacher
+        parts.entropy.load_state_dict(saved["entropy"])
+        parts.reward_model.load_state_dict(saved["reward_model"])
+        parts.reward_trainer.load_state_dict(saved["reward_trainer"])
+        parts.teacher.load_state_dict(saved["teacher"])
+    return LoopState(**saved["loop"])
+
+
+class _Progress:
+    """tqdm bar: step, steps/s, feedback used/budget, last evaluation return."""
+
+    def __init__(self, config: RunConfig, initial: int, enabled: bool) -> None:
+        self.config = config
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=config.steps, initial=initial, unit="step", mininterval=1.0, dynamic_ncols=True)
+
+    def update(self, state: LoopState, force: bool = False) -> None:
+        if self.bar is None:
+            return
+        if force or state.step % 200 == 0:
+            self.bar.n = state.step
+            postfix = {"eval": f"{state.last_eval_return:.1f}"}
+            if self.config.algo == "pebble":
+                postfix["feedback"] = f"{state.feedback_used}/{self.config.pebble.feedback}"
+            self.bar.set_postfix(postfix, refresh=False)
+            self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) the run in ``run_dir``; returns the summary written to ``summary.json``."""
+    config = run_dir.config
+    parts = build_components(config, run_dir, resume)
+    state = LoopState()
+    if resume:
+        checkpoint = run_dir.latest_checkpoint()
+        if checkpoint is not None:
+            try:
+                saved = torch.load(checkpoint / "state.pt", map_location=parts.device, weights_only=False)
+                parts.buffer = ReplayBuffer.load(checkpoint / "buffer")
+                state = _restore(parts, saved)
+            except (OSError, KeyError, RuntimeError, ValueError, EOFError) as exc:
+                raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({exc})") from None
+        for filename in ("eval.csv", "episodes.csv"):
+            run_dir.truncate_csv(filename, state.step)
+
+    logger = RunLogger(run_dir.path, purge_step=state.step if resume else None)
+    bar = _Progress(config, state.step, progress)
+    wall_start = time.perf_counter()
+
+    def on_event(event: str, s: LoopState, data: dict[str, Any]) -> None:
+        if event == "step":
+            bar.update(s)
+        elif event == "update":
+            if s.step % UPDATE_LOG_EVERY == 0:
+                logger.scalars({k: float(v) for k, v in data.items()}, s.step)
+        elif event == "episode":
+            logger.row("episodes.csv", {"step": s.step, "episode": s.episode, "return": data["episode_return"], "success": data["episode_success"]})
+            logger.scalars({"train/episode_return": data["episode_return"]}, s.step)
+        elif event == "session":
+            logger.scalars(data, s.step)
+        elif event == "eval":
+            returns, successes = data["returns"], data["successes"]
+            row = {
+                "step": s.step,
+                "episode": s.episode,
+                "eval_return": float(np.mean(returns)),
+                "eval_return_std": float(np.std(returns)),
+                "success_rate": float(np.mean(successes)) if parts.env.suite == "metaworld" else math.nan,
+                "feedback_used": s.feedback_used,
+                "feedback_labelled": s.feedback_labelled,
+                "reward_accuracy": s.reward_accuracy,
+                "wall_time": s.wall_time,
+            }
+            logger.row("eval.csv", row)
+            logger.scalars({"eval/return": row["eval_return"], "eval/success_rate": row["success_rate"]}, s.step)
+            bar.update(s, force=True)
+        elif event == "checkpoint":
+            run_dir.save_checkpoint(s.step, _component_states(parts, s), parts.buffer)
+
+    try:
+        state = PebbleLoop(parts, state, on_event).run()
+    finally:
+        bar.close()
+        logger.close()
+    summary = {
+        "task": config.task,
+        "algo": config.algo,
+        "seed": config.seed,
+        "steps": state.step,
+        "episodes": state.episode,
+        "final_eval_return": state.last_eval_return,
+        "final_success_rate": state.last_eval_success if parts.env.suite == "metaworld" else None,
+        "feedback_used": state.feedback_used,
+        "feedback_labelled": state.feedback_labelled,
+        "reward_accuracy": None if math.isnan(state.reward_accuracy) else state.reward_accuracy,
+        "wall_time_s": state.wall_time,
+        "wall_time_this_session_s": time.perf_counter() - wall_start,
+        "device": str(parts.device),
+    }
+    run_dir.write_summary(summary)
+    return summary
+
+
+def default_run_name(config: RunConfig) -> str:
+    """Short, stable run name: ``walker-walk-pebble-s0``."""
+    task = config.task.split("/", 1)[1]
+    return f"{task}-{config.algo}-s{config.seed}"
+
+
+def new_run(config: RunConfig, out: Path, name: str | None = None) -> RunDirectory:
+    return RunDirectory.create(Path(out) / (name or default_run_name(config)), config)
+
+
+def check_components(config: RunConfig) -> None:
+    """Fail (before anything is written) on names or values the components would reject."""
+    from reedrl.envs import canonical_task_name
+
+    canonical_task_name(config.task)
+    if config.algo == "pebble":
+        pebble = config.pebble
+        episode_length = config.episode_length or (1000 if config.task.startswith("dmc/") else 500)
+        make_teacher(pebble.teacher, segment_length=pebble.segment_length, episode_length=episode_length, seed=0, **pebble.teacher_overrides)
+        make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
+    resolve_device(config.device)

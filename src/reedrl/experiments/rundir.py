@@ -1,0 +1,165 @@
+"""The run directory: resolved config, metrics, checkpoints written atomically, summary.
+
+Layout::
+
+    RUN/
+      config.json        resolved RunConfig (+ reedrl version, git commit, seed)
+      eval.csv           one row per evaluation
+      episodes.csv       one row per training episode
+      tb/                TensorBoard events
+      preferences.log    durable preference dataset (reedrl.data.preferences)
+      checkpoints/LATEST name of the newest complete checkpoint folder
+      checkpoints/ckpt-000010000/{state.pt, buffer/}
+      summary.json       written when the run finishes
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from reedrl import __version__
+from reedrl.errors import ReedrlError, RunDirectoryError
+from reedrl.experiments.config import RunConfig
+
+CONFIG_FILE = "config.json"
+MARKER_KEY = "reedrl_run"
+
+
+def git_commit() -> str | None:
+    """The commit of the reedrl checkout, when it is one."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _fsync_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temp file, fsync, rename)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class RunDirectory:
+    """A run's folder. ``create`` for a new run (never overwrites), ``open`` to resume."""
+
+    def __init__(self, path: Path, config: RunConfig) -> None:
+        self.path, self.config = path, config
+
+    # ------------------------------------------------------------------ lifecycle
+    @classmethod
+    def create(cls, path: Path, config: RunConfig) -> RunDirectory:
+        path = Path(path)
+        if path.exists() and any(path.iterdir()):
+            raise RunDirectoryError(f"run directory {path} already exists; resume it with --resume {path} or choose --name")
+        path.mkdir(parents=True, exist_ok=True)
+        meta = {MARKER_KEY: __version__, "git_commit": git_commit(), "created": time.time(), "config": config.to_dict()}
+        _fsync_write(path / CONFIG_FILE, json.dumps(meta, indent=2, sort_keys=True))
+        return cls(path, config)
+
+    @classmethod
+    def open(cls, path: Path) -> RunDirectory:
+        path = Path(path)
+        config_path = path / CONFIG_FILE
+        if not path.is_dir():
+            raise RunDirectoryError(f"cannot resume {path}: no such directory")
+        if not config_path.is_file():
+            raise RunDirectoryError(f"cannot resume {path}: no {CONFIG_FILE} (not a reedrl run directory)")
+        try:
+            meta = json.loads(config_path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise RunDirectoryError(f"cannot resume {path}: {CONFIG_FILE} is corrupt ({exc})") from None
+        if not isinstance(meta, dict) or MARKER_KEY not in meta or "config" not in meta:
+            raise RunDirectoryError(f"cannot resume {path}: {CONFIG_FILE} is not a reedrl run config")
+        try:
+            config = RunConfig.from_dict(meta["config"])
+        except (ReedrlError, TypeError, KeyError) as exc:
+            raise RunDirectoryError(f"cannot resume {path}: invalid config ({exc})") from None
+        return cls(path, config)
+
+    # ------------------------------------------------------------------ paths
+    @property
+    def preferences_path(self) -> Path:
+        return self.path / "preferences.log"
+
+    @property
+    def checkpoint_root(self) -> Path:
+        return self.path / "checkpoints"
+
+    @property
+    def tensorboard_dir(self) -> Path:
+        return self.path / "tb"
+
+    # ------------------------------------------------------------------ checkpoints
+    def latest_checkpoint(self) -> Path | None:
+        pointer = self.checkpoint_root / "LATEST"
+        if not pointer.is_file():
+            return None
+        folder = self.checkpoint_root / pointer.read_text().strip()
+        if not (folder / "state.pt").is_file():
+            raise RunDirectoryError(f"checkpoint {folder} named by {pointer} is missing or incomplete")
+        return folder
+
+    def save_checkpoint(self, step: int, state: dict[str, Any], buffer: Any) -> Path:
+        """Write ``state`` (torch-serialisable) and the replay buffer, then flip ``LATEST``.
+
+        A kill at any moment leaves either the previous or the new checkpoint as LATEST, never a
+        half-written one.
+        """
+        root = self.checkpoint_root
+        root.mkdir(exist_ok=True)
+        name = f"ckpt-{step:09d}"
+        folder = root / name
+        staging = root / f".staging-{name}"
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir()
+        buffer.save(staging / "buffer")
+        torch.save(state, staging / "state.pt")
+        for file in staging.rglob("*"):
+            if file.is_file():
+                with open(file, "rb") as f:
+                    os.fsync(f.fileno())
+        shutil.rmtree(folder, ignore_errors=True)
+        os.replace(staging, folder)
+        _fsync_write(root / "LATEST", name)
+        for old in root.iterdir():
+            if old.is_dir() and old.name != name:
+                shutil.rmtree(old, ignore_errors=True)
+        return folder
+
+    # ------------------------------------------------------------------ metrics files
+    def truncate_csv(self, filename: str, max_step: int) -> None:
+        """Drop rows logged after ``max_step`` (they will be produced again after a resume)."""
+        path = self.path / filename
+        if not path.is_file():
+            return
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+            fields = rows[0].keys() if rows else None
+        if fields is None:
+            return
+        kept = [r for r in rows if int(float(r["step"])) <= max_step]
+        tmp = path.with_name(f".{filename}.tmp")
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(fields))
+            writer.writeheader()
+            writer.writerows(kept)
+        os.replace(tmp, path)
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        _fsync_write(self.path / "summary.json", json.dumps(summary, indent=2, sort_keys=True))

@@ -1,0 +1,120 @@
+"""``reedrl`` command line: ``train``, ``train --resume``, ``tasks``.
+
+Bad input (unknown names, impossible configs, unusable run directories) prints one line
+``reedrl: error: ...`` and exits with code 2 without writing anything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from reedrl.errors import ReedrlError, RunDirectoryError
+
+EXIT_USAGE = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="reedrl", description="Preference-based RL: PEBBLE, REED and baselines.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    train = sub.add_parser("train", help="train a run (or resume one with --resume RUN_DIR)")
+    train.add_argument("task", nargs="?", help="task, e.g. walker-walk, dmc/cheetah-run, metaworld/button-press-v3")
+    train.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR from its last checkpoint")
+    train.add_argument("--algo", default="pebble", help="sac (ground-truth reward) or pebble (default)")
+    train.add_argument("--profile", default="paper", help="preset bundle: paper (default) or demo (a few CPU minutes)")
+    train.add_argument("--teacher", help="synthetic teacher: oracle, mistake, noisy, skip, myopic, equal")
+    train.add_argument("--sampler", help="query sampler: uniform, disagreement, entropy, kcenter, ...")
+    train.add_argument("--feedback", type=int, help="total query budget (M follows the paper's table)")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--steps", type=int, help="environment steps")
+    train.add_argument("--device", default=None, help="auto (default: CUDA when present), cpu, cuda[:N]")
+    train.add_argument("--out", default="runs", help="parent folder of run directories (default: runs)")
+    train.add_argument("--name", help="run directory name (default: TASK-ALGO-sSEED)")
+    train.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override any config field, e.g. --set sac.actor_lr=1e-3 --set pebble.session_every=5000",
+    )
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
+
+    sub.add_parser("tasks", help="list tasks and their presets")
+    return parser
+
+
+def _train(args: argparse.Namespace) -> int:
+    from reedrl.experiments.config import parse_override
+    from reedrl.experiments.presets import resolve_config
+    from reedrl.experiments.run import check_components, new_run, train
+    from reedrl.experiments.rundir import RunDirectory
+
+    if args.resume:
+        if args.task:
+            raise ReedrlError("give either TASK or --resume RUN_DIR, not both")
+        run_dir = RunDirectory.open(Path(args.resume))
+        if (run_dir.path / "summary.json").is_file():
+            print(f"run {run_dir.path} has already finished; results in {run_dir.path}")
+            return 0
+        summary = train(run_dir, resume=True, progress=not args.no_progress)
+        _report(run_dir.path, summary)
+        return 0
+    if not args.task:
+        raise ReedrlError("train needs a TASK (see `reedrl tasks`) or --resume RUN_DIR")
+    overrides: dict[str, Any] = {}
+    for flag, key in (("teacher", "pebble.teacher"), ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"),
+                      ("steps", "steps"), ("device", "device")):
+        if getattr(args, flag) is not None:
+            overrides[key] = getattr(args, flag)
+    overrides["seed"] = args.seed
+    overrides.update(dict(parse_override(text) for text in args.overrides))
+    config = resolve_config(args.task, algo=args.algo, profile=args.profile, overrides=overrides)
+    check_components(config)
+    if args.print_config:
+        print(config.to_json())
+        return 0
+    run_dir = new_run(config, Path(args.out), args.name)
+    print(f"run directory: {run_dir.path}", flush=True)
+    summary = train(run_dir, resume=False, progress=not args.no_progress)
+    _report(run_dir.path, summary)
+    return 0
+
+
+def _report(path: Path, summary: dict[str, Any]) -> None:
+    print(json.dumps(summary, indent=2, sort_keys=True))
+    print(f"results: {path} (eval.csv, episodes.csv, summary.json, tb/)")
+
+
+def _tasks() -> int:
+    from reedrl.envs import list_tasks
+    from reedrl.experiments.presets import PROFILES, QUERIES_PER_SESSION, TASK_PRESETS
+
+    print("Tasks with paper presets:")
+    for name, preset in TASK_PRESETS.items():
+        extras = ", ".join(f"{k}={v}" for k, v in preset.items())
+        print(f"  {name}" + (f"  ({extras})" if extras else ""))
+    print("Feedback amounts (budget/M): " + "; ".join(
+        f"{suite}: " + ", ".join(f"{b}/{m}" for b, m in sorted(table.items(), reverse=True))
+        for suite, table in QUERIES_PER_SESSION.items()))
+    print("Profiles: " + ", ".join(PROFILES))
+    print("All tasks (suite defaults apply to those without a preset):")
+    for name in list_tasks():
+        print(f"  {name}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "train":
+            return _train(args)
+        return _tasks()
+    except (ReedrlError, RunDirectoryError) as exc:
+        print(f"reedrl: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

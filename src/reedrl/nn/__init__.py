@@ -1,0 +1,3 @@
+from reedrl.nn.ensemble import EnsembleLinear, EnsembleMLP
+
+__all__ = ["EnsembleLinear", "EnsembleMLP"]
