@@ -1,0 +1,50 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+# Small but complete schedules for end-to-end CLI runs on the real simulators (CI-sized).
+TINY = [
+    "--set", "episode_length=100",
+    "--set", "eval_every=300",
+    "--set", "eval_episodes=1",
+    "--set", "checkpoint_every=200",
+    "--set", "sac.hidden_units=64",
+    "--set", "sac.batch_size=64",
+    "--set", "pebble.num_seed_steps=200",
+    "--set", "pebble.num_unsup_steps=200",
+    "--set", "pebble.feedback=30",
+    "--set", "pebble.queries_per_session=10",
+    "--set", "pebble.session_every=200",
+    "--set", "pebble.segment_length=20",
+    "--set", "pebble.reset_updates=10",
+    "--set", "reward.max_epochs=5",
+    "--set", "threads=1",
+]
+
+
+def cli_env() -> dict[str, str]:
+    env = dict(os.environ)
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("MUJOCO_GL", "egl")
+    return env
+
+
+def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "reedrl", *args], capture_output=True, text=True, env=cli_env(), timeout=timeout
+    )
+
+
+def start_cli(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "reedrl", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=cli_env()
+    )
+
+
+@pytest.fixture
+def tiny_args() -> list[str]:
+    return list(TINY)

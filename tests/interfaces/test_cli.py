@@ -1,0 +1,95 @@
+import csv
+import json
+
+import pytest
+
+from tests.conftest import run_cli
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["train", "dmc/walker-run-fast"], "unknown task"),
+        (["train", "walker-walk", "--algo", "ppo9"], "valid choices: sac, pebble"),
+        (["train", "walker-walk", "--teacher", "wizard"], "oracle"),
+        (["train", "walker-walk", "--sampler", "psychic"], "disagreement"),
+        (["train", "walker-walk", "--feedback", "50", "--set", "pebble.queries_per_session=100"], "pebble.feedback"),
+        (["train", "walker-walk", "--set", "sac.critic_lr=-1"], "critic_lr"),
+        (["train", "walker-walk", "--steps", "0"], "steps"),
+        (["train", "walker-walk", "--set", "sac.bogus=1"], "sac.bogus"),
+        (["train", "walker-walk", "--device", "tpu"], "device"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle):
+    result = run_cli(*args, "--out", str(tmp_path / "runs"), timeout=60)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("reedrl: error:"), result.stderr
+    assert needle in lines[0]
+    assert not (tmp_path / "runs").exists()
+
+
+def test_resume_refuses_missing_corrupt_and_foreign_directories(tmp_path):
+    result = run_cli("train", "--resume", str(tmp_path / "nothing"))
+    assert result.returncode == 2 and "no such directory" in result.stderr
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("hello")
+    result = run_cli("train", "--resume", str(foreign))
+    assert result.returncode == 2 and "not a reedrl run directory" in result.stderr
+    (foreign / "config.json").write_text("{ not json")
+    result = run_cli("train", "--resume", str(foreign))
+    assert result.returncode == 2 and "corrupt" in result.stderr
+    (foreign / "config.json").write_text(json.dumps({"lr": 1}))
+    result = run_cli("train", "--resume", str(foreign))
+    assert result.returncode == 2 and "not a reedrl run config" in result.stderr
+    assert sorted(p.name for p in foreign.iterdir()) == ["config.json", "notes.txt"]
+
+
+def test_existing_run_directory_is_never_overwritten(tmp_path, tiny_args):
+    run = tmp_path / "runs" / "x"
+    run.mkdir(parents=True)
+    (run / "keep.txt").write_text("paid for")
+    result = run_cli("train", "walker-walk", "--out", str(tmp_path / "runs"), "--name", "x", *tiny_args)
+    assert result.returncode == 2 and "already exists" in result.stderr
+    assert [p.name for p in run.iterdir()] == ["keep.txt"]
+
+
+def test_tasks_lists_paper_tasks_and_suites():
+    result = run_cli("tasks", timeout=120)
+    assert result.returncode == 0, result.stderr
+    for name in ("dmc/walker-walk", "dmc/quadruped-walk", "metaworld/sweep-into-v3", "dmc/cartpole-swingup", "metaworld/reach-v3"):
+        assert name in result.stdout
+
+
+@pytest.mark.parametrize("task", ["dmc/walker-walk", "metaworld/button-press-v3"])
+@pytest.mark.parametrize("algo", ["sac", "pebble"])
+def test_end_to_end_cli_run(tmp_path, task, algo, tiny_args):
+    out = tmp_path / "runs"
+    result = run_cli("train", task, "--algo", algo, "--steps", "600", "--out", str(out), "--no-progress", *tiny_args)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = out / f"{task.split('/')[1]}-{algo}-s0"
+    assert f"results: {run}" in result.stdout
+    config = json.loads((run / "config.json").read_text())
+    assert config["config"]["algo"] == algo and config["config"]["task"] == task
+    rows = read_csv(run / "eval.csv")
+    assert [int(r["step"]) for r in rows] == [300, 600]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["steps"] == 600 and summary["episodes"] == 6
+    if task.startswith("metaworld"):
+        assert rows[-1]["success_rate"] in {"0.0", "1.0"}
+    if algo == "pebble":
+        # sessions at steps 400 and 600 would be 2; 600 is the end, so 400 only... plus none at 600
+        assert summary["feedback_used"] == 10
+        assert int(rows[-1]["feedback_used"]) == 10
+        assert 0.0 <= float(rows[-1]["reward_accuracy"]) <= 1.0
+        assert (run / "preferences.log").stat().st_size > 0
+    else:
+        assert summary["feedback_used"] == 0
+    assert (run / "checkpoints" / "LATEST").is_file()
+    assert any((run / "tb").iterdir())
