@@ -20,6 +20,7 @@ from reedrl.experiments.config import RunConfig, nested_update
 QUERIES_PER_SESSION: dict[str, dict[int, int]] = {
     "dmc": {1000: 100, 500: 50, 200: 20, 100: 10, 50: 5},
     "metaworld": {20_000: 100, 10_000: 50, 5000: 25, 2500: 12},
+    "toy": {100: 20, 50: 10},
 }
 
 SUITE_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -31,6 +32,7 @@ SUITE_DEFAULTS: dict[str, dict[str, Any]] = {
         "sac.actor_lr": 5e-4,  # Paper T3: 5e-4 walker (the generic DMC default)
         "sac.critic_lr": 5e-4,  # Paper T3
         "reward.max_epochs": 50,  # SPEC: B-Pref reward_update 50 (DMC)
+        "reward.batch_size": None,  # Paper Sec. 5: reward batch = M; B-Pref: 128 (reward.batch_size=128)
         "pebble.feedback": 500,  # Paper Table 1 headline amount
         "pebble.queries_per_session": 50,  # Paper T4: 500/50
         "pebble.session_every": 20_000,  # Paper T4: K = 20k walker, cheetah
@@ -44,11 +46,33 @@ SUITE_DEFAULTS: dict[str, dict[str, Any]] = {
         "sac.actor_lr": 3e-4,  # Paper T3: 3e-4 (MetaWorld)
         "sac.critic_lr": 3e-4,  # Paper T3
         "reward.max_epochs": 10,  # SPEC: B-Pref reward_update 10 (MetaWorld)
+        "reward.batch_size": None,  # Paper Sec. 5: reward batch = M; B-Pref: 128 (reward.batch_size=128)
         "pebble.feedback": 10_000,  # Paper Table 1 headline amount
         "pebble.queries_per_session": 50,  # Paper T4: 10k/50
         "pebble.session_every": 5000,  # Paper T4: K = 5k (MetaWorld)
         "pebble.segment_length": 25,  # Paper T4: l = 25 (MetaWorld); B-Pref scripts use 50 (SPEC)
     },
+}
+
+# The toy suite is ours (fast learning tests), so its values cite nothing but this purpose.
+SUITE_DEFAULTS["toy"] = {
+    "steps": 4000,
+    "eval_every": 1000,
+    "eval_episodes": 5,
+    "checkpoint_every": 1000,
+    "sac.hidden_units": 64,
+    "sac.hidden_layers": 2,
+    "sac.batch_size": 128,
+    "sac.actor_lr": 1e-3,
+    "sac.critic_lr": 1e-3,
+    "reward.max_epochs": 50,
+    "pebble.num_seed_steps": 500,
+    "pebble.num_unsup_steps": 500,
+    "pebble.feedback": 100,
+    "pebble.queries_per_session": 20,
+    "pebble.session_every": 500,
+    "pebble.segment_length": 10,
+    "pebble.reset_updates": 20,
 }
 
 TASK_PRESETS: dict[str, dict[str, Any]] = {

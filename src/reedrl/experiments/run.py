@@ -34,8 +34,11 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
     device = resolve_device(config.device)
     if config.threads:
         torch.set_num_threads(config.threads)
-    env = make_env(config.task, seed=derive_seed(config.seed, "env"), episode_length=config.episode_length)
-    eval_env = make_env(config.task, seed=derive_seed(config.seed, "eval-env"), episode_length=config.episode_length)
+    # Same construction seed for both: it fixes what the task is (a MetaWorld env's goal);
+    # the episodes differ through their reset seeds.
+    env_seed = derive_seed(config.seed, "env")
+    env = make_env(config.task, seed=env_seed, episode_length=config.episode_length)
+    eval_env = make_env(config.task, seed=env_seed, episode_length=config.episode_length)
     obs_dim = int(env.observation_space.shape[0])
     act_dim = int(env.action_space.shape[0])
     agent = SACAgent(obs_dim, act_dim, config.sac, device=device, generator=torch_generator(config.seed, "sac", device=device))

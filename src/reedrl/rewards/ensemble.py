@@ -1,0 +1,365 @@
+"""The learned reward r_hat(s, a): an ensemble of member networks evaluated as one module.
+
+The members are one batched network (``reedrl.nn.EnsembleMLP``: one ``baddbmm`` per layer),
+never a Python loop over members. The member architecture is chosen by name from
+:data:`REWARD_NETWORKS`; a network maps ``obs (E, N, obs_dim)``, ``actions (E, N, act_dim)``
+to ``(E, N)`` per-member rewards, so REED's state-action-fusion network (separate state and
+action encoders whose weights an auxiliary task shares) plugs in as one more registry entry.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from torch import nn
+
+from reedrl.data.segments import SegmentPairs
+from reedrl.errors import ConfigError, lookup
+from reedrl.nn import EnsembleLinear, EnsembleMLP
+
+
+@dataclass(frozen=True)
+class RewardModelConfig:
+    """Reward ensemble and Bradley-Terry trainer settings (SPEC.md "Reward model")."""
+
+    network: str = "base"
+    """Member architecture, a name in ``REWARD_NETWORKS``; "base" is PEBBLE's concat(s, a) MLP
+    (SPEC.md "Reward model", paper Table "Architecture hyper-parameters", Base Reward)."""
+
+    ensemble_size: int = 3
+    """Members E. Paper Sec. 5 ("an ensemble of three networks", after PEBBLE/B-Pref)."""
+
+    hidden_units: int = 256
+    """Units per hidden layer. Paper architecture table, Base/SAF Reward: 256."""
+
+    hidden_layers: int = 3
+    """Hidden layers. Paper architecture table, Base/SAF Reward: 3."""
+
+    negative_slope: float = 0.01
+    """LeakyReLU slope. Paper appendix listings: ``nn.LeakyReLU(negative_slope=1e-2)``."""
+
+    lr: float = 3e-4
+    """Adam learning rate. Paper Table "PEBBLE and PrefPPO", Learning rate PEBBLE: 3e-4."""
+
+    betas: tuple[float, float] = (0.9, 0.999)
+    """Adam betas. Paper Sec. 5 ("beta1 = 0.9, beta2 = 0.999")."""
+
+    weight_decay: float = 0.0
+    """Adam weight decay. Paper Sec. 5 ("no L2-regularization")."""
+
+    batch_size: int | None = 128
+    """Pairs per gradient step. 128 is B-Pref's ``reward_batch``; the paper (Sec. 5 and the
+    PEBBLE table caption) says the batch equals M, the queries per session. ``None`` means
+    "use M": the trainer then uses the ``batch_size`` its caller passes (the loop passes M)."""
+
+    max_epochs: int = 50
+    """Passes over the labelled pairs per reward update: B-Pref ``reward_update`` = 50 for DMC;
+    use 10 for MetaWorld (SPEC.md "Reward model")."""
+
+    stop_accuracy: float = 0.97
+    """Stop the update once the epoch's mean training accuracy (over members) exceeds this.
+    B-Pref ``train_reward`` loop (SPEC.md "Reward model")."""
+
+    label_margin: float = 0.0
+    """Label smoothing m: the BT target becomes y * (1 - 2m) + m. B-Pref's ``label_margin``
+    (default 0, i.e. off); SPEC.md "optional label margin"."""
+
+    micro_batch_size: int | None = None
+    """Pairs per forward/backward inside one gradient step; their gradients accumulate, so the
+    step is the same up to float summation order. Engineering only, not a method setting.
+    ``None`` = automatic: 16 pairs on CPU (measured fastest on a 2-core CPU: a full 128-pair
+    batch of length-50 segments makes 39 MB activations per layer, which the allocator maps
+    and page-faults afresh on every call and no cache holds), the whole batch on accelerators."""
+
+    predict_chunk_size: int = 2048
+    """Transitions per forward when predicting without gradients (relabelling 1M transitions).
+    Engineering only: on the 2-core development CPU 1-2k rows ran ~3x faster than 8k-64k
+    (activations of E * chunk * hidden_units floats stay in cache)."""
+
+    def __post_init__(self) -> None:
+        _positive(
+            self,
+            "ensemble_size",
+            "hidden_units",
+            "hidden_layers",
+            "max_epochs",
+            "predict_chunk_size",
+        )
+        for name in ("batch_size", "micro_batch_size"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ConfigError(
+                    f"reward.{name}: must be a positive integer or None, got {value!r}"
+                )
+        if not self.lr > 0:
+            raise ConfigError(f"reward.lr: must be > 0, got {self.lr!r}")
+        if len(self.betas) != 2 or not all(0.0 <= b < 1.0 for b in self.betas):
+            raise ConfigError(f"reward.betas: need two values in [0, 1), got {self.betas!r}")
+        if self.weight_decay < 0:
+            raise ConfigError(f"reward.weight_decay: must be >= 0, got {self.weight_decay!r}")
+        if not 0.0 <= self.stop_accuracy <= 1.0:
+            raise ConfigError(
+                f"reward.stop_accuracy: must lie in [0, 1], got {self.stop_accuracy!r}"
+            )
+        if not 0.0 <= self.label_margin < 0.5:
+            raise ConfigError(
+                f"reward.label_margin: must lie in [0, 0.5), got {self.label_margin!r}"
+            )
+        if self.negative_slope < 0:
+            raise ConfigError(f"reward.negative_slope: must be >= 0, got {self.negative_slope!r}")
+
+
+def _positive(config: RewardModelConfig, *names: str) -> None:
+    for name in names:
+        value = getattr(config, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ConfigError(f"reward.{name}: must be a positive integer, got {value!r}")
+
+
+# --------------------------------------------------------------------------- member networks
+@runtime_checkable
+class RewardNetwork(Protocol):
+    """E member reward networks as one module.
+
+    ``forward(obs (E, N, obs_dim), actions (E, N, act_dim)) -> (E, N)``; member e sees slice e.
+    ``reset_parameters(generator)`` draws every parameter from ``generator`` only.
+    """
+
+    num_members: int
+
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor: ...
+
+    def reset_parameters(self, generator: torch.Generator) -> None: ...
+
+
+def reset_ensemble_linear_(layer: EnsembleLinear, generator: torch.Generator) -> None:
+    """Re-draw ``layer`` like ``nn.Linear``'s default init (U(+-1/sqrt(in))), from ``generator``.
+
+    Same distribution as :meth:`EnsembleLinear.reset_parameters`, but with an explicit
+    generator so no global RNG is read or advanced.
+    """
+    bound = 1.0 / math.sqrt(layer.in_features)
+    with torch.no_grad():
+        layer.weight.uniform_(-bound, bound, generator=generator)
+        layer.bias.uniform_(-bound, bound, generator=generator)
+
+
+class BaseRewardNetwork(nn.Module):
+    """PEBBLE's reward net: concat(s, a) -> L x (Linear H, LeakyReLU) -> Linear 1 -> tanh.
+
+    SPEC.md "Reward model"; paper architecture table (Base Reward: 3 x 256, final tanh).
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, config: RewardModelConfig) -> None:
+        super().__init__()
+        self.num_members = config.ensemble_size
+        # In-place activation: the baddbmm output it overwrites is not needed by backward
+        # (LeakyReLU's gradient is recoverable from its output when the slope is > 0).
+        inplace = config.negative_slope > 0
+        activation = functools.partial(nn.LeakyReLU, config.negative_slope, inplace=inplace)
+        self.mlp = EnsembleMLP(
+            config.ensemble_size,
+            obs_dim + act_dim,
+            1,
+            config.hidden_units,
+            config.hidden_layers,
+            activation,
+            nn.Tanh,
+        )
+
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """obs ``(E, N, obs_dim)``, actions ``(E, N, act_dim)`` -> rewards ``(E, N)`` in (-1, 1)."""
+        return self.mlp(torch.cat([obs, actions], dim=-1)).squeeze(-1)
+
+    def reset_parameters(self, generator: torch.Generator) -> None:
+        for module in self.modules():
+            if isinstance(module, EnsembleLinear):
+                reset_ensemble_linear_(module, generator)
+
+
+RewardNetworkFactory = Callable[[int, int, RewardModelConfig], nn.Module]
+
+REWARD_NETWORKS: dict[str, RewardNetworkFactory] = {
+    "base": BaseRewardNetwork,
+}
+"""Member architectures by name: ``factory(obs_dim, act_dim, config) -> RewardNetwork``."""
+
+
+def make_reward_network(
+    name: str,
+    obs_dim: int,
+    act_dim: int,
+    config: RewardModelConfig,
+    generator: torch.Generator,
+    device: torch.device | str = "cpu",
+) -> nn.Module:
+    """Build the registered network ``name`` with every parameter drawn from ``generator``.
+
+    The module is built on the meta device (so constructing it reads no global RNG), then
+    materialised on the generator's device, initialised from the generator and moved to
+    ``device``. Two calls with equally seeded generators give identical networks on any device.
+    """
+    if not isinstance(generator, torch.Generator):
+        raise TypeError(
+            f"make_reward_network needs an explicit torch.Generator, got {type(generator).__name__}"
+        )
+    factory = lookup(REWARD_NETWORKS, "reward network", name)
+    with torch.device("meta"):
+        network = factory(obs_dim, act_dim, config)
+    if not isinstance(network, RewardNetwork):
+        raise TypeError(
+            f"reward network {name!r} does not implement forward/reset_parameters/num_members"
+        )
+    network.to_empty(device=generator.device)
+    network.reset_parameters(generator)
+    return network.to(device)
+
+
+# --------------------------------------------------------------------------- the ensemble
+class RewardEnsemble(nn.Module):
+    """r_hat(s, a) = mean over E members (SPEC.md "Reward model"), plus per-member views.
+
+    Torch methods (``members_forward``, ``segment_returns``) keep gradients for trainers;
+    numpy methods (``predict``, ``predict_members``, ``predict_segment_returns``,
+    ``preference_probabilities``) run without gradients in chunks, for relabelling and
+    query selection.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        config: RewardModelConfig,
+        device: torch.device | str,
+        generator: torch.Generator,
+        network: nn.Module | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(generator, torch.Generator):
+            raise TypeError(
+                f"RewardEnsemble needs an explicit torch.Generator, got {type(generator).__name__}"
+            )
+        for name, value in (("obs_dim", obs_dim), ("act_dim", act_dim)):
+            if not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{name}: must be a positive integer, got {value!r}")
+        self.obs_dim, self.act_dim, self.config = obs_dim, act_dim, config
+        self.device = torch.device(device)
+        if network is None:
+            network = make_reward_network(
+                config.network, obs_dim, act_dim, config, generator, self.device
+            )
+        elif getattr(network, "num_members", None) != config.ensemble_size:
+            raise ConfigError(
+                f"reward.ensemble_size: {config.ensemble_size} but the given network has "
+                f"{getattr(network, 'num_members', None)} members"
+            )
+        self.network = network.to(self.device)
+
+    @property
+    def num_members(self) -> int:
+        return self.config.ensemble_size
+
+    # ------------------------------------------------------------------ torch (differentiable)
+    def members_forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Per-member rewards ``(E, N)`` for obs ``(E, N, obs_dim)`` or ``(N, obs_dim)``.
+
+        A 2-D input is shown to every member (broadcast, no copy).
+        """
+        num = self.num_members
+        if obs.dim() == 2:
+            obs = obs.unsqueeze(0).expand(num, -1, -1)
+        if actions.dim() == 2:
+            actions = actions.unsqueeze(0).expand(num, -1, -1)
+        assert obs.dim() == 3 and obs.shape[0] == num and obs.shape[2] == self.obs_dim, tuple(
+            obs.shape
+        )
+        assert actions.shape == (num, obs.shape[1], self.act_dim), (
+            tuple(obs.shape),
+            tuple(actions.shape),
+        )
+        return self.network(obs, actions)
+
+    def segment_returns(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Summed predicted reward per segment and member: ``(E, C)``.
+
+        obs ``(E, C, l, obs_dim)`` (member e scores its own segments) or ``(C, l, obs_dim)``
+        (every member scores the same ones); actions likewise.
+        """
+        if obs.dim() == 3:
+            obs, actions = (
+                obs.unsqueeze(0).expand(self.num_members, -1, -1, -1),
+                actions.unsqueeze(0).expand(self.num_members, -1, -1, -1),
+            )
+        num, count, length = obs.shape[:3]
+        rewards = self.members_forward(
+            obs.reshape(num, count * length, -1), actions.reshape(num, count * length, -1)
+        )
+        return rewards.reshape(num, count, length).sum(dim=-1)
+
+    # ------------------------------------------------------------------ numpy (no gradient)
+    def predict(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """r_hat = mean over members: obs ``(N, obs_dim)``, actions ``(N, act_dim)`` -> ``(N,)`` float32."""
+        return self._chunked(obs, actions, members=False)
+
+    def predict_members(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Per-member rewards ``(E, N)`` float32 (RUNE's bonus is their std)."""
+        return self._chunked(obs, actions, members=True)
+
+    def predict_segment_returns(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Per-member segment returns ``(E, C)`` float32 for obs ``(C, l, obs_dim)``, actions ``(C, l, act_dim)``."""
+        _check_array("obs", obs, 3, self.obs_dim)
+        _check_array("actions", actions, 3, self.act_dim)
+        count, length = obs.shape[:2]
+        if actions.shape[:2] != (count, length):
+            raise ConfigError(f"actions: shape {actions.shape} does not match obs {obs.shape}")
+        flat = self.predict_members(
+            obs.reshape(count * length, -1), actions.reshape(count * length, -1)
+        )
+        return flat.reshape(self.num_members, count, length).sum(axis=-1, dtype=np.float32)
+
+    def preference_probabilities(self, pairs: SegmentPairs) -> np.ndarray:
+        """P(first segment preferred) per member, ``(E, C)`` float32: sigmoid(R1 - R2) (Bradley-Terry)."""
+        returns_1 = self.predict_segment_returns(pairs.first.obs, pairs.first.actions)
+        returns_2 = self.predict_segment_returns(pairs.second.obs, pairs.second.actions)
+        # sigmoid(x) = (1 + tanh(x / 2)) / 2 never overflows.
+        return (0.5 * (1.0 + np.tanh(0.5 * (returns_1 - returns_2)))).astype(np.float32)
+
+    def _chunked(self, obs: np.ndarray, actions: np.ndarray, members: bool) -> np.ndarray:
+        _check_array("obs", obs, 2, self.obs_dim)
+        _check_array("actions", actions, 2, self.act_dim)
+        if actions.shape[0] != obs.shape[0]:
+            raise ConfigError(f"actions: {actions.shape[0]} rows but obs has {obs.shape[0]}")
+        count, chunk = obs.shape[0], self.config.predict_chunk_size
+        out = np.empty((self.num_members, count) if members else (count,), dtype=np.float32)
+        was_training = self.training
+        self.eval()  # a future member network with normalisation layers must predict in eval mode
+        try:
+            with torch.inference_mode():
+                for start in range(0, count, chunk):
+                    stop = min(start + chunk, count)
+                    o = torch.as_tensor(obs[start:stop], dtype=torch.float32, device=self.device)
+                    a = torch.as_tensor(
+                        actions[start:stop], dtype=torch.float32, device=self.device
+                    )
+                    rewards = self.members_forward(o, a)
+                    if members:
+                        out[:, start:stop] = rewards.cpu().numpy()
+                    else:
+                        out[start:stop] = rewards.mean(dim=0).cpu().numpy()
+        finally:
+            self.train(was_training)
+        return out
+
+
+def _check_array(name: str, array: np.ndarray, ndim: int, last: int) -> None:
+    if not isinstance(array, np.ndarray) or array.ndim != ndim or array.shape[-1] != last:
+        shape = getattr(array, "shape", type(array).__name__)
+        raise ConfigError(
+            f"{name}: expected a {ndim}-d array with last dimension {last}, got {shape}"
+        )

@@ -1,0 +1,274 @@
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reedrl.data.preferences import PreferenceDataset, _Column
+from reedrl.data.segments import SegmentPairs, Segments
+from reedrl.errors import ConfigError, RunDirectoryError
+
+OBS, ACT, LENGTH = 3, 2, 4
+
+
+def _pairs(count: int, offset: float = 0.0, rewards: bool = True) -> SegmentPairs:
+    """Distinct, recognisable contents: values encode (offset, pair, step)."""
+
+    def segments(sign: float) -> Segments:
+        base = sign * (offset + np.arange(count, dtype=np.float32))[:, None, None]
+        obs = base + np.arange(LENGTH * OBS, dtype=np.float32).reshape(1, LENGTH, OBS) / 100
+        actions = (
+            base[:, :, :1]
+            + np.arange(LENGTH * ACT, dtype=np.float32).reshape(1, LENGTH, ACT) / 1000
+        )
+        true = obs.sum(-1) if rewards else np.full((count, LENGTH), np.nan, np.float32)
+        starts = (np.arange(count) + int(offset) * 10).astype(np.int64)
+        return Segments(
+            obs.astype(np.float32), actions.astype(np.float32), true.astype(np.float32), starts
+        )
+
+    return SegmentPairs(segments(1.0), segments(-1.0))
+
+
+def _filled(path: Path) -> PreferenceDataset:
+    ds = PreferenceDataset.create(path, OBS, ACT, LENGTH)
+    ds.append(_pairs(3), np.array([1.0, np.nan, 0.5]), step=1000, session=0, teacher="oracle")
+    ds.append(
+        _pairs(2, offset=10, rewards=False),
+        np.array([0.0, 1.0]),
+        step=2000,
+        session=1,
+        teacher="alice",
+    )
+    return ds
+
+
+def test_append_then_reopen_roundtrip(tmp_path: Path) -> None:
+    path = tmp_path / "preferences.log"
+    written = _filled(path)
+    written.close()
+    ds = PreferenceDataset.open(path)
+    assert (ds.num_queries, ds.num_labelled, len(ds)) == (5, 4, 4)
+    assert (ds.obs_dim, ds.act_dim, ds.segment_length) == (OBS, ACT, LENGTH)
+    np.testing.assert_array_equal(ds.session_labels(0), [1.0, np.nan, 0.5])
+    np.testing.assert_array_equal(ds.session_labels(1), [0.0, 1.0])
+    assert ds.session_labels(7).shape == (0,)
+    for a, b in zip(written.training_arrays(), ds.training_arrays(), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # A resumed session continues its query indices.
+    ds.append(_pairs(1, offset=20), np.array([0.0]), step=2100, session=1, teacher="alice")
+    np.testing.assert_array_equal(PreferenceDataset.open(path).session_labels(1), [0.0, 1.0, 0.0])
+
+
+def test_skipped_queries_are_stored_but_not_training_data(tmp_path: Path) -> None:
+    ds = _filled(tmp_path / "p.log")
+    obs_1, act_1, obs_2, act_2, labels = ds.training_arrays()
+    np.testing.assert_array_equal(labels, [1.0, 0.5, 0.0, 1.0])
+    assert (
+        obs_1.shape == (4, LENGTH, OBS)
+        and act_2.shape == (4, LENGTH, ACT)
+        and obs_1.dtype == np.float32
+    )
+    expected = _pairs(3).first.obs[[0, 2]]  # pair 1 of session 0 was skipped
+    np.testing.assert_array_equal(obs_1[:2], expected)
+    np.testing.assert_array_equal(obs_2[2:], _pairs(2, offset=10).second.obs)
+    assert ds.num_queries == 5 and np.isnan(ds.labels).sum() == 1
+
+
+def test_each_append_is_on_disk_before_close(tmp_path: Path) -> None:
+    path = tmp_path / "p.log"
+    ds = _filled(path)  # still open for writing
+    assert PreferenceDataset.open(path).num_queries == 5
+    ds.close()
+
+
+@pytest.mark.parametrize("cut", [1, 7, 16, 30, "record"])
+def test_torn_last_record_is_dropped_and_overwritten(tmp_path: Path, cut: int | str) -> None:
+    path = tmp_path / "p.log"
+    ds = PreferenceDataset.create(path, OBS, ACT, LENGTH)
+    ds.append(_pairs(3), np.array([1.0, 0.0, 1.0]), step=10, session=0, teacher="oracle")
+    first_end = path.stat().st_size
+    ds.append(_pairs(2, offset=5), np.array([0.0, 0.0]), step=20, session=1, teacher="oracle")
+    ds.close()
+    size = path.stat().st_size
+    keep = first_end + 5 if cut == "record" else size - int(cut)  # "record": only the tag survived
+    with open(path, "r+b") as f:
+        f.truncate(keep)
+    resumed = PreferenceDataset.open(path)
+    assert resumed.num_queries == 3
+    np.testing.assert_array_equal(resumed.session_labels(0), [1.0, 0.0, 1.0])
+    resumed.append(_pairs(1, offset=9), np.array([0.5]), step=30, session=1, teacher="oracle")
+    resumed.close()
+    again = PreferenceDataset.open(path)
+    assert again.num_queries == 4
+    np.testing.assert_array_equal(again.session_labels(1), [0.5])
+    np.testing.assert_array_equal(again.training_arrays()[0][-1], _pairs(1, offset=9).first.obs[0])
+
+
+def test_zero_filled_tail_counts_as_torn(tmp_path: Path) -> None:
+    path = tmp_path / "p.log"
+    _filled(path).close()
+    with open(path, "ab") as f:
+        f.write(b"\0" * 100)  # what a power loss can leave after an unfinished append
+    assert PreferenceDataset.open(path).num_queries == 5
+
+
+def test_corruption_before_the_end_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "p.log"
+    _filled(path).close()
+    data = bytearray(path.read_bytes())
+    data[len(data) // 3] ^= 0xFF  # inside the first record, a complete second record follows
+    path.write_bytes(bytes(data))
+    with pytest.raises(RunDirectoryError, match="corrupt"):
+        PreferenceDataset.open(path)
+
+
+@pytest.mark.parametrize(
+    "content", [b"", b"hello world, not a log", b'{"format": "json"}', b"REEDRLPF" + b"\xff" * 8]
+)
+def test_foreign_files_are_rejected(tmp_path: Path, content: bytes) -> None:
+    path = tmp_path / "p.log"
+    path.write_bytes(content)
+    with pytest.raises(RunDirectoryError, match="preference log"):
+        PreferenceDataset.open(path)
+    with pytest.raises(RunDirectoryError):
+        PreferenceDataset.create(path, OBS, ACT, LENGTH)
+    with pytest.raises(RunDirectoryError, match="no preference log"):
+        PreferenceDataset.open(tmp_path / "missing.log")
+
+
+def test_create_refuses_an_existing_log_with_data(tmp_path: Path) -> None:
+    path = tmp_path / "p.log"
+    PreferenceDataset.create(path, OBS, ACT, LENGTH)
+    assert PreferenceDataset.create(path, OBS, ACT, LENGTH).num_queries == 0  # empty: reused
+    with pytest.raises(RunDirectoryError, match="segment_length"):
+        PreferenceDataset.create(path, OBS, ACT, LENGTH + 1)
+    _filled(tmp_path / "q.log").close()
+    with pytest.raises(RunDirectoryError, match="already holds 5"):
+        PreferenceDataset.create(tmp_path / "q.log", OBS, ACT, LENGTH)
+
+
+def test_second_writer_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "p.log"
+    first = _filled(path)
+    second = PreferenceDataset.open(path)
+    with pytest.raises(RunDirectoryError, match="another process|changed on disk"):
+        second.append(_pairs(1), np.array([1.0]), step=0, session=2, teacher="x")
+    first.close()
+
+
+def test_export_npz_holds_every_query(tmp_path: Path) -> None:
+    ds = _filled(tmp_path / "p.log")
+    out = tmp_path / "export.npz"
+    ds.export_npz(out)
+    with np.load(out) as data:
+        np.testing.assert_array_equal(data["labels"], [1.0, np.nan, 0.5, 0.0, 1.0])
+        np.testing.assert_array_equal(data["steps"], [1000] * 3 + [2000] * 2)
+        np.testing.assert_array_equal(data["sessions"], [0, 0, 0, 1, 1])
+        np.testing.assert_array_equal(data["query_indices"], [0, 1, 2, 0, 1])
+        assert list(data["teachers"]) == ["oracle"] * 3 + ["alice"] * 2
+        np.testing.assert_array_equal(data["obs_1"][:3], _pairs(3).first.obs)
+        np.testing.assert_array_equal(data["act_2"][3:], _pairs(2, offset=10).second.actions)
+        np.testing.assert_array_equal(data["true_rewards_1"][:3], _pairs(3).first.true_rewards)
+        assert np.isnan(data["true_rewards_2"][3:]).all()  # a human teacher: unknown
+        np.testing.assert_array_equal(data["start_indices_2"][3:], [100, 101])
+        assert int(data["segment_length"]) == LENGTH
+    assert not (tmp_path / "export.npz.tmp").exists()
+
+
+def test_in_memory_dataset_behaves_the_same() -> None:
+    ds = PreferenceDataset.in_memory(OBS, ACT, LENGTH)
+    ds.append(_pairs(3), np.array([1.0, np.nan, 0.5]), step=1000, session=0, teacher="oracle")
+    assert (ds.num_queries, ds.num_labelled) == (3, 2)
+    np.testing.assert_array_equal(ds.training_arrays()[4], [1.0, 0.5])
+
+
+def test_bad_appends_are_rejected_and_leave_nothing(tmp_path: Path) -> None:
+    path = tmp_path / "p.log"
+    ds = PreferenceDataset.create(path, OBS, ACT, LENGTH)
+    with pytest.raises(ConfigError, match="labels"):
+        ds.append(_pairs(2), np.array([1.0, 2.0]), step=0, session=0, teacher="t")
+    with pytest.raises(ConfigError, match="labels"):
+        ds.append(_pairs(2), np.array([1.0]), step=0, session=0, teacher="t")
+    with pytest.raises(ConfigError, match="teacher"):
+        ds.append(_pairs(2), np.array([1.0, 0.0]), step=0, session=0, teacher="")
+    with pytest.raises(ConfigError, match="session"):
+        ds.append(_pairs(2), np.array([1.0, 0.0]), step=0, session=-1, teacher="t")
+    wrong = PreferenceDataset.in_memory(OBS + 1, ACT, LENGTH)
+    with pytest.raises(ConfigError, match="obs"):
+        wrong.append(_pairs(2), np.array([1.0, 0.0]), step=0, session=0, teacher="t")
+    ds.close()
+    assert PreferenceDataset.open(path).num_queries == 0
+
+
+def test_columns_grow_geometrically() -> None:
+    column = _Column((2,), np.float32)
+    buffers = set()
+    for i in range(1000):
+        column.extend(np.full((1, 2), i, np.float32))
+        buffers.add(id(column._data))
+    assert len(buffers) <= 8  # 16, 32, ..., 1024: O(log n) reallocations, not O(n)
+    np.testing.assert_array_equal(column.values[:, 0], np.arange(1000))
+
+
+_CHILD = """
+import os, signal, sys
+sys.path.insert(0, {src!r}); sys.path.insert(0, {tests!r})
+import numpy as np
+from test_preferences import _pairs
+from reedrl.data.preferences import PreferenceDataset
+
+class KillingFile:
+    # Writes the first half of the chosen write call, then SIGKILLs the process.
+    def __init__(self, f, kill_at):
+        self.f, self.calls, self.kill_at = f, 0, kill_at
+    def write(self, data):
+        self.calls += 1
+        if self.calls == self.kill_at:
+            data = bytes(data)
+            self.f.write(data[: len(data) // 2])
+            self.f.flush()
+            os.kill(os.getpid(), signal.SIGKILL)
+        return self.f.write(data)
+    def __getattr__(self, name):
+        return getattr(self.f, name)
+
+ds = PreferenceDataset.open({path!r})
+for i in range(2):
+    ds.append(_pairs(50, offset=i), np.full(50, i % 2, np.float32), step=i, session=i, teacher="t")
+ds._file = KillingFile(ds._writer(), {kill_at})
+ds.append(_pairs(50, offset=2), np.zeros(50, np.float32), step=2, session=2, teacher="t")
+"""
+
+
+@pytest.mark.parametrize(
+    "kill_at", [1, 2, 6, 12]
+)  # record header, meta, true_rewards_1, labels (the last write)
+def test_sigkill_mid_append_never_corrupts_earlier_records(tmp_path: Path, kill_at: int) -> None:
+    path = tmp_path / "p.log"
+    PreferenceDataset.create(path, OBS, ACT, LENGTH).close()
+    child = _CHILD.format(
+        src=str(Path(__file__).resolve().parents[2] / "src"),
+        tests=str(Path(__file__).parent),
+        path=str(path),
+        kill_at=kill_at,
+    )
+    result = subprocess.run([sys.executable, "-c", child], capture_output=True, timeout=60)
+    assert result.returncode == -signal.SIGKILL, result.stderr.decode()
+    ds = PreferenceDataset.open(path)
+    assert path.stat().st_size > ds._end  # a partial record really is on disk
+    assert ds.num_queries == 100  # the two acknowledged appends, nothing of the torn one
+    for session in (0, 1):
+        np.testing.assert_array_equal(ds.session_labels(session), np.full(50, session % 2))
+        np.testing.assert_array_equal(
+            ds.training_arrays()[0][50 * session : 50 * (session + 1)],
+            _pairs(50, offset=session).first.obs,
+        )
+    ds.append(
+        _pairs(1), np.array([1.0]), step=3, session=2, teacher="t"
+    )  # the torn tail is cut off
+    ds.close()
+    reopened = PreferenceDataset.open(path)
+    assert reopened.num_queries == 101 and path.stat().st_size == reopened._end
