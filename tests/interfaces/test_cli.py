@@ -1,6 +1,7 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from tests.conftest import run_cli
@@ -88,7 +89,12 @@ def test_end_to_end_cli_run(tmp_path, task, algo, tiny_args):
         assert summary["feedback_used"] == 10
         assert int(rows[-1]["feedback_used"]) == 10
         assert 0.0 <= float(rows[-1]["reward_accuracy"]) <= 1.0
-        assert (run / "preferences.log").stat().st_size > 0
+        exported = tmp_path / "labels.npz"
+        listed = run_cli("preferences", str(run), "--export", str(exported))
+        assert listed.returncode == 0 and listed.stdout.startswith("10 queries, 10 labelled"), listed.stdout
+        with np.load(exported) as data:
+            assert data["labels"].shape == (10,) and set(np.unique(data["labels"])) <= {0.0, 0.5, 1.0}
+            assert data["obs_1"].shape[:2] == (10, 20)
     else:
         assert summary["feedback_used"] == 0
     assert (run / "checkpoints" / "LATEST").is_file()

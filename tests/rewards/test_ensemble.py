@@ -5,6 +5,7 @@ import torch
 from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.errors import ConfigError, UnknownNameError
 from reedrl.rewards import REWARD_NETWORKS, RewardEnsemble, RewardModelConfig, make_reward_network
+from reedrl.rewards.ensemble import row_shards, sharded_mlp_forward
 
 OBS, ACT = 5, 2
 
@@ -161,3 +162,30 @@ def test_bad_shapes_raise_config_error() -> None:
     ensemble = _ensemble()
     with pytest.raises(ConfigError, match="obs"):
         ensemble.predict(np.zeros((3, OBS + 1), np.float32), np.zeros((3, ACT), np.float32))
+
+
+def test_row_sharded_forward_matches_plain_forward_and_gradients() -> None:
+    ensemble = _ensemble(seed=4)
+    mlp = ensemble.network.mlp
+    x = torch.randn(3, 512, OBS + ACT, generator=torch.Generator().manual_seed(0))
+    plain = mlp(x)
+    plain.sum().backward()
+    plain_grads = [p.grad.clone() for p in mlp.parameters()]
+    mlp.zero_grad()
+    sharded = sharded_mlp_forward(mlp, x, shards=4)
+    sharded.sum().backward()
+    torch.testing.assert_close(sharded, plain, rtol=1e-5, atol=1e-6)
+    for a, b in zip(plain_grads, (p.grad for p in mlp.parameters()), strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5)
+
+
+def test_row_shards_balance_members_over_threads(monkeypatch: pytest.MonkeyPatch) -> None:
+    cpu = torch.device("cpu")
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 2)
+    assert row_shards(3, 1600, cpu) == 2  # 6 products split evenly over 2 threads
+    assert row_shards(2, 1600, cpu) == 1  # already even
+    assert row_shards(3, 1601, cpu) == 1  # rows must split evenly
+    assert row_shards(3, 200, cpu) == 1  # too few rows to be worth it
+    assert row_shards(3, 1600, torch.device("meta")) == 1  # accelerators: never
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 1)
+    assert row_shards(3, 1600, cpu) == 1

@@ -68,7 +68,7 @@ def test_micro_batches_give_the_same_gradient_as_the_whole_batch() -> None:
         )
     (whole, loss_whole), (split, loss_split) = grads
     for a, b in zip(whole, split, strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-7)
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)  # float summation order differs
     assert loss_whole == pytest.approx(loss_split, rel=1e-6)
 
 

@@ -180,8 +180,8 @@ _inplace_relu = functools.partial(nn.ReLU, inplace=True)
 
 def _adam(params: list[torch.Tensor], lr: float, betas: tuple[float, float]) -> torch.optim.Adam:
     """Adam with the single-kernel ``fused`` implementation where torch has one for the device
-    (CPU since torch 2.4, CUDA): on the 2-core CPU it steps the paper-size critic and actor
-    about 9x faster than ``foreach``. Otherwise the multi-tensor ``foreach`` kernels."""
+    (CPU since torch 2.4, CUDA): on the 2-core CPU, 3.1M parameters (paper-size actor plus
+    critic) step in ~2 ms instead of ~17 ms with ``foreach``. Otherwise ``foreach`` kernels."""
     try:
         return torch.optim.Adam(params, lr=lr, betas=betas, fused=True)
     except (RuntimeError, ValueError, TypeError):

@@ -12,7 +12,7 @@ only the minimum over each group of ``group_size`` consecutive states is kept. T
 nearest states of a query lie in at most r groups, and those groups are among the r with
 the smallest minima, so the exact distances are recomputed only for r * group_size
 candidates per query; the groups themselves are chosen the same way through supergroups of
-group_size groups, in passes of 64k states that bound the memory. A top-k over all B x N
+group_size groups, in passes of 128k states that bound the memory. A top-k over all B x N
 distances costs several times the matmul on CPU; a group minimum is one streaming pass.
 """
 
@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from torch.nn import functional as F
 
 from reedrl.errors import ConfigError
 from reedrl.utils.running_stats import RunningMeanStd
@@ -69,7 +68,7 @@ def knn_distance(
     chunk_size: int = 1024,
     group_size: int = 16,
     *,
-    states_per_pass: int = 65536,
+    states_per_pass: int = 131072,
 ) -> torch.Tensor:
     """Euclidean distance from each query to its ``rank``-th closest row of ``states``.
 
@@ -86,49 +85,60 @@ def knn_distance(
     if chunk_size % group_size:
         raise ValueError(f"chunk_size ({chunk_size}) must be a multiple of group_size ({group_size})")
     batch, device, dtype = queries.shape[0], queries.device, queries.dtype
-    g = group_size
+    g, d = group_size, queries.shape[1]
+    num_groups = -(-num_states // g)
     pass_size = max(1, states_per_pass // chunk_size) * chunk_size  # whole chunks, hence whole groups
+    num_passes = -(-num_states // pass_size)
 
-    # Centring on the query mean keeps the expanded form below small near the queries,
+    # Rows [s - c, ||s - c||^2], padded to whole groups with [0, +inf] rows (never nearest).
+    # Centring on the query mean c keeps the expanded distance below small near the queries,
     # limiting fp32 cancellation; the returned distances are recomputed exactly anyway.
     centre = queries.mean(dim=0)
-    centred = states.to(device=device, dtype=dtype) - centre  # (N, d)
-    # ||s - q||^2 - ||q||^2 = [s, ||s||^2] . [-2 q, 1]: one matmul per chunk, no bias copy.
+    states_aug = torch.empty(num_groups * g, d + 1, device=device, dtype=dtype)
+    centred = states_aug[:, :d]
+    torch.sub(states.to(device=device, dtype=dtype), centre, out=centred[:num_states])
+    centred[num_states:] = 0.0
+    states_aug[:, d] = torch.linalg.vector_norm(centred, dim=1).square_()
+    states_aug[num_states:, d] = float("inf")
+    queries_c = queries - centre
+    # [s, ||s||^2] . [-2 q, 1] = ||s - q||^2 - ||q||^2: one matmul per chunk, no bias copy;
     # ||q||^2 is constant per query and cannot change its ranking, so it is left out.
-    states_aug = torch.cat([centred, centred.square().sum(1, keepdim=True)], dim=1)  # (N, d + 1)
-    queries_aug = torch.cat([-2.0 * (queries - centre), torch.ones(batch, 1, device=device, dtype=dtype)], dim=1).T.contiguous()
+    queries_aug = torch.cat([-2.0 * queries_c, torch.ones(batch, 1, device=device, dtype=dtype)], dim=1).T.contiguous()
 
-    group_min = torch.empty(min(-(-num_states // g), pass_size // g), batch, device=device, dtype=dtype)
-    block = torch.empty(min(chunk_size, num_states), batch, device=device, dtype=dtype)
+    group_min = torch.empty(min(num_groups, pass_size // g), batch, device=device, dtype=dtype)
+    block = torch.empty(min(chunk_size, num_groups * g), batch, device=device, dtype=dtype)
     best_groups, best_mins = [], []  # per pass: (B, <=rank) global group indices and their minima
-    for pass_start in range(0, num_states, pass_size):
-        pass_end = min(pass_start + pass_size, num_states)
+    for pass_start in range(0, num_groups * g, pass_size):
+        pass_end = min(pass_start + pass_size, num_groups * g)
         # Level 1: minimum of every group of g consecutive states, per query. Layout (states,
         # queries): the reduction runs over a non-inner dimension and vectorises along queries.
         for start in range(pass_start, pass_end, chunk_size):
-            rows = min(chunk_size, pass_end - start)
+            rows = min(chunk_size, pass_end - start)  # a multiple of g
             partial = torch.mm(states_aug[start : start + rows], queries_aug, out=block[:rows])  # (rows, B)
-            if rows % g:  # only the last chunk: pad with +inf to whole groups
-                partial = F.pad(partial, (0, 0, 0, g - rows % g), value=float("inf"))
             first = (start - pass_start) // g
-            torch.amin(partial.view(-1, g, batch), dim=1, out=group_min[first : first + partial.shape[0] // g])
+            torch.amin(partial.view(-1, g, batch), dim=1, out=group_min[first : first + rows // g])
         # The rank nearest states lie in at most `rank` groups, which are among the `rank`
         # groups with the smallest minima (ties included: those groups' minima are the rank
         # smallest as a multiset). The same holds per pass and, inside, per supergroup.
-        pass_min = group_min[: -(-(pass_end - pass_start) // g)]
+        pass_min = group_min[: (pass_end - pass_start) // g]
         local = _smallest_blocks(pass_min, rank, g)  # (B, <=rank)
         best_groups.append(local + pass_start // g)
-        best_mins.append(pass_min.gather(0, local.T).T)
+        if num_passes > 1:
+            best_mins.append(pass_min.gather(0, local.T).T)
     groups = best_groups[0]
-    if len(best_groups) > 1:  # merge the passes' winners
+    if num_passes > 1:  # merge the passes' winners
         all_groups, all_mins = torch.cat(best_groups, dim=1), torch.cat(best_mins, dim=1)
         groups = all_groups.gather(1, all_mins.topk(min(rank, all_mins.shape[1]), dim=1, largest=False).indices)
 
-    index = (groups.unsqueeze(-1) * g + torch.arange(g, device=device)).reshape(batch, -1)  # (B, <=rank * g)
-    valid = index < num_states  # the last group may be partial
-    candidates = centred[index.clamp_(max=num_states - 1)]  # (B, <=rank * g, d)
-    sq_dist = (candidates - (queries - centre).unsqueeze(1)).square_().sum(-1).masked_fill_(~valid, float("inf"))
-    return sq_dist.kthvalue(rank, dim=1).values.sqrt_()
+    # Exact distances to the candidates' states: whole groups copied as contiguous blocks.
+    num_candidates = groups.shape[1] * g
+    candidates = states_aug.view(num_groups, g * (d + 1)).index_select(0, groups.reshape(-1))
+    candidates = candidates.view(batch, num_candidates, d + 1)[..., :d]
+    distance = torch.linalg.vector_norm(candidates - queries_c.unsqueeze(1), dim=-1)  # (B, r * g)
+    if num_groups * g > num_states:  # padding rows sit at the origin: exclude them
+        index = (groups.unsqueeze(-1) * g + torch.arange(g, device=device)).reshape(batch, -1)
+        distance.masked_fill_(index >= num_states, float("inf"))
+    return distance.kthvalue(rank, dim=1).values
 
 
 def _smallest_blocks(values: torch.Tensor, count: int, block: int) -> torch.Tensor:

@@ -218,12 +218,15 @@ def new_run(config: RunConfig, out: Path, name: str | None = None) -> RunDirecto
 
 def check_components(config: RunConfig) -> None:
     """Fail (before anything is written) on names or values the components would reject."""
-    from reedrl.envs import canonical_task_name
-
-    canonical_task_name(config.task)
+    resolve_device(config.device)
     if config.algo == "pebble":
         pebble = config.pebble
-        episode_length = config.episode_length or (1000 if config.task.startswith("dmc/") else 500)
-        make_teacher(pebble.teacher, segment_length=pebble.segment_length, episode_length=episode_length, seed=0, **pebble.teacher_overrides)
+        episode_length = make_env(config.task, seed=0, episode_length=config.episode_length).episode_length
+        make_teacher(
+            pebble.teacher,
+            segment_length=pebble.segment_length,
+            episode_length=episode_length,
+            seed=0,
+            **pebble.teacher_overrides,
+        )
         make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
-    resolve_device(config.device)

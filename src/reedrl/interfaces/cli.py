@@ -42,6 +42,10 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
 
     sub.add_parser("tasks", help="list tasks and their presets")
+
+    prefs = sub.add_parser("preferences", help="summarise (and export) a run's preference labels")
+    prefs.add_argument("run_dir", help="a run directory")
+    prefs.add_argument("--export", metavar="FILE.npz", help="write every query and label to one .npz file")
     return parser
 
 
@@ -105,11 +109,35 @@ def _tasks() -> int:
     return 0
 
 
+def _preferences(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from reedrl.data.preferences import PreferenceDataset
+    from reedrl.experiments.rundir import RunDirectory
+
+    run_dir = RunDirectory.open(Path(args.run_dir))
+    if not run_dir.preferences_path.is_file():
+        raise RunDirectoryError(f"{run_dir.path} has no preference labels (algo={run_dir.config.algo})")
+    dataset = PreferenceDataset.open(run_dir.preferences_path)
+    labels = dataset.labels
+    print(
+        f"{dataset.num_queries} queries, {dataset.num_labelled} labelled "
+        f"({int(np.sum(labels == 1.0))} first, {int(np.sum(labels == 0.0))} second, "
+        f"{int(np.sum(labels == 0.5))} equal, {int(np.isnan(labels).sum())} skipped)"
+    )
+    if args.export:
+        dataset.export_npz(Path(args.export))
+        print(f"exported: {args.export}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "train":
             return _train(args)
+        if args.command == "preferences":
+            return _preferences(args)
         return _tasks()
     except (ReedrlError, RunDirectoryError) as exc:
         print(f"reedrl: error: {exc}", file=sys.stderr)

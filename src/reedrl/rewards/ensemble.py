@@ -73,7 +73,7 @@ class RewardModelConfig:
     micro_batch_size: int | None = None
     """Pairs per forward/backward inside one gradient step; their gradients accumulate, so the
     step is the same up to float summation order. Engineering only, not a method setting.
-    ``None`` = automatic: 16 pairs on CPU (measured fastest on a 2-core CPU: a full 128-pair
+    ``None`` = automatic: 8 pairs on CPU (measured fastest on a 2-core CPU: a full 128-pair
     batch of length-50 segments makes 39 MB activations per layer, which the allocator maps
     and page-faults afresh on every call and no cache holds), the whole batch on accelerators."""
 
@@ -175,12 +175,51 @@ class BaseRewardNetwork(nn.Module):
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """obs ``(E, N, obs_dim)``, actions ``(E, N, act_dim)`` -> rewards ``(E, N)`` in (-1, 1)."""
-        return self.mlp(torch.cat([obs, actions], dim=-1)).squeeze(-1)
+        x = torch.cat([obs, actions], dim=-1)
+        shards = row_shards(self.num_members, x.shape[1], x.device)
+        return sharded_mlp_forward(self.mlp, x, shards).squeeze(-1)
 
     def reset_parameters(self, generator: torch.Generator) -> None:
         for module in self.modules():
             if isinstance(module, EnsembleLinear):
                 reset_ensemble_linear_(module, generator)
+
+
+def row_shards(num_members: int, rows: int, device: torch.device) -> int:
+    """Row shards per member that let the batched products split evenly over the CPU threads.
+
+    A ``bmm`` over E=3 members on 2 threads runs at ~233 GFLOP/s against ~300 for one large
+    matmul on the 2-core development CPU (one thread gets two members' products); as 6 shards
+    it runs at ~300 again. Accelerators batch any count well: 1 there.
+    """
+    if device.type != "cpu":
+        return 1
+    threads = torch.get_num_threads()
+    shards = threads // math.gcd(num_members, threads)
+    if shards == 1 or rows % shards or rows // shards < 128:
+        return 1
+    return shards
+
+
+def sharded_mlp_forward(mlp: EnsembleMLP, x: torch.Tensor, shards: int) -> torch.Tensor:
+    """``mlp(x)`` for x ``(E, N, in)`` computed as ``E * shards`` members of ``N / shards`` rows.
+
+    Member e's rows become virtual members ``e * shards ... e * shards + shards - 1``, each
+    with (a repeated copy of) member e's weights; autograd sums the copies' gradients back.
+    Same result as ``mlp(x)`` up to float rounding.
+    """
+    if shards == 1:
+        return mlp(x)
+    num, rows, width = x.shape
+    h = x.reshape(num * shards, rows // shards, width)
+    for layer in mlp.layers:
+        if isinstance(layer, EnsembleLinear):
+            weight = layer.weight.repeat_interleave(shards, dim=0)
+            bias = layer.bias.repeat_interleave(shards, dim=0)
+            h = torch.baddbmm(bias, h, weight)
+        else:
+            h = layer(h)
+    return h.reshape(num, rows, -1)
 
 
 RewardNetworkFactory = Callable[[int, int, RewardModelConfig], nn.Module]

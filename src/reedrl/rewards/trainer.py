@@ -12,23 +12,25 @@ from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.losses import bradley_terry_loss, preference_accuracy_counts
 from reedrl.utils.rng import require_generator
 
-CPU_MICRO_BATCH = 16
+CPU_MICRO_BATCH = 8
 """Default pairs per forward/backward on CPU (``RewardModelConfig.micro_batch_size`` = None):
-8-16 pairs ran fastest per pass on the 2-core development CPU, the full 128 ~35% slower."""
+4-16 pairs ran fastest per pass on the 2-core development CPU (8 most often), the full 128
+about 30% slower (tests/rewards/bench_trainer.py)."""
 
 
 class PreferenceRewardTrainer:
     """Trains every member on its own shuffle of the pairs with one Adam optimiser.
 
     Per epoch member e visits the P pairs in its own random order (SPEC.md "Reward model");
-    each iteration gathers ``(E, B, l, d)`` with one fancy index, runs one batched forward over
-    ``(E, 2B*l, d)`` and takes one Adam step on the members' summed losses. Epochs repeat up to
+    each iteration gathers both segments of its pairs as ``(E, 2B, l, d)`` with one fancy
+    index, runs one batched forward over ``(E, 2B*l, d)`` (all members in one module call) and
+    takes one Adam step on the members' summed losses. Epochs repeat up to
     ``config.max_epochs`` and stop once the epoch's mean training accuracy (over members)
     exceeds ``config.stop_accuracy`` (B-Pref ``train_reward``).
 
-    Inside a step the batch is split into micro-batches (``config.micro_batch_size``; on CPU 16
-    pairs by default) whose gradients accumulate: the same step up to float summation order,
-    but activations small enough to stay in cache and be reused by the allocator.
+    Inside a step the batch is split into micro-batches (``config.micro_batch_size``; on CPU 8
+    pairs by default), each gathered and run as above, whose gradients accumulate: the same
+    step up to float summation order, with activations small enough to stay in cache.
     """
 
     def __init__(
@@ -56,8 +58,9 @@ class PreferenceRewardTrainer:
 
         obs_i ``(P, l, obs_dim)``, act_i ``(P, l, act_dim)``, labels ``(P,)`` in [0, 1]
         (1 first preferred, 0 second, 0.5 equal; no nan: skipped queries are not training data).
-        ``batch_size``: pairs per step; when None, ``config.batch_size`` (which, when None
-        too, means the caller must pass M, paper Sec. 5).
+        ``batch_size``: pairs per Adam step. When omitted, ``config.batch_size`` (128, B-Pref);
+        ``config.batch_size=None`` means "the batch is M" (paper Sec. 5) and the caller must
+        then pass M here (the PEBBLE loop passes ``config.batch_size or M``).
         Metrics: ``reward/loss`` (last epoch, per-member mean BT loss), ``reward/accuracy``
         (last epoch, mean over members), ``reward/epochs``, ``reward/num_pairs``.
         """

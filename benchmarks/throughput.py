@@ -1,0 +1,254 @@
+"""Throughput of the hot paths, each against a matmul roofline measured in the same run.
+
+Not a test: run ``python benchmarks/throughput.py`` (``--quick`` for fewer repetitions). It
+prints a table and writes ``benchmarks/results/throughput.json`` with the machine
+description. Roofline = (matmul FLOPs of the operation) / (fp32 matmul peak measured here);
+"% roofline" = roofline time / measured time.
+
+Reference (issue #2): B-Pref's code on this 2-core machine (peak ~82 GFLOP/s): 1.82 and 52 SAC
+updates/s; 0.60 unsupervised updates/s at 20k states; relabel 100k in 1.58 s; 50 disagreement
+queries in 0.83 s; one reward pass over 500 pairs in 1.9 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reedrl.agents import SACAgent, SACConfig, StateEntropyReward
+from reedrl.agents.sac import mlp_matmul_flops, sac_update_flops
+from reedrl.data.replay import ReplayBuffer
+from reedrl.data.segments import SegmentPairs
+from reedrl.data.transitions import TransitionBatch
+from reedrl.queries import make_sampler
+from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble, RewardModelConfig
+from reedrl.utils.device import resolve_device
+
+OBS_DIM, ACT_DIM = 24, 6  # walker-walk
+SEGMENT = 50
+BPREF_REFERENCE = {
+    "sac_update_paper": {"per_s": 1.82, "roofline_pct": 89},
+    "sac_update_small": {"per_s": 52, "roofline_pct": 43},
+    "unsup_update_20k": {"per_s": 0.60},
+    "relabel_100k": {"seconds": 1.58, "roofline_pct": 64},
+    "select_50_disagreement": {"seconds": 0.83, "roofline_pct": 61},
+    "reward_pass_500": {"seconds": 1.9, "roofline_pct": 80},
+}
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "logical_cores": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None,
+    }
+
+
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def seconds_per_call(fn: Callable[[], object], device: torch.device, min_time: float, rounds: int = 3) -> float:
+    """Median over ``rounds`` of the mean time per call, each round at least ``min_time``."""
+    fn()
+    sync(device)
+    results = []
+    for _ in range(rounds):
+        calls, start = 0, time.perf_counter()
+        while True:
+            fn()
+            calls += 1
+            sync(device)
+            elapsed = time.perf_counter() - start
+            if elapsed >= min_time:
+                break
+        results.append(elapsed / calls)
+    return statistics.median(results)
+
+
+def matmul_peak(device: torch.device, min_time: float) -> float:
+    """fp32 GFLOP/s of a 2048^3 matmul (the roofline's denominator)."""
+    n = 2048
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
+    out = torch.empty(n, n, device=device)
+    t = seconds_per_call(lambda: torch.mm(a, b, out=out), device, min_time, rounds=5)
+    return 2 * n**3 / t / 1e9
+
+
+def random_batch(batch: int, device: torch.device, rng: np.random.Generator) -> TransitionBatch:
+    return TransitionBatch.from_numpy(
+        rng.standard_normal((batch, OBS_DIM), dtype=np.float32),
+        rng.uniform(-1, 1, (batch, ACT_DIM)).astype(np.float32),
+        rng.standard_normal(batch, dtype=np.float32),
+        rng.standard_normal((batch, OBS_DIM), dtype=np.float32),
+        np.ones(batch, np.float32),
+        device=device,
+    )
+
+
+def filled_buffer(size: int, rng: np.random.Generator, episode_length: int = 1000) -> ReplayBuffer:
+    buffer = ReplayBuffer(OBS_DIM, ACT_DIM, size)
+    buffer.obs[:] = rng.standard_normal((size, OBS_DIM), dtype=np.float32)
+    buffer.next_obs[:] = rng.standard_normal((size, OBS_DIM), dtype=np.float32)
+    buffer.actions[:] = rng.uniform(-1, 1, (size, ACT_DIM)).astype(np.float32)
+    buffer.true_rewards[:] = rng.uniform(0, 1, size).astype(np.float32)
+    # Record the episodes as the loop would, without paying for `add` per transition.
+    buffer.total_added = size
+    buffer._episodes = [(start, episode_length) for start in range(0, size - episode_length + 1, episode_length)]
+    buffer._episode_start = size
+    return buffer
+
+
+def reward_flops_per_transition(config: RewardModelConfig, forward_only: bool = True) -> int:
+    widths = [OBS_DIM + ACT_DIM, *[config.hidden_units] * config.hidden_layers, 1]
+    if forward_only:
+        return config.ensemble_size * mlp_matmul_flops(widths, 1)
+    return config.ensemble_size * mlp_matmul_flops(widths, 1, weight_grad=True, input_grad=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter timings (noisier)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "throughput.json"))
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = resolve_device(args.device)
+    min_time = 1.0 if args.quick else 3.0
+    rng = np.random.default_rng(0)
+    peak = matmul_peak(device, min_time)
+    print(f"fp32 matmul peak: {peak:.1f} GFLOP/s on {device}")
+    figures: dict[str, dict] = {}
+
+    def record(name: str, seconds: float, flops: float, **extra: object) -> None:
+        roofline = flops / (peak * 1e9)
+        figures[name] = {
+            "seconds": seconds,
+            "per_s": 1.0 / seconds,
+            "gflop": flops / 1e9,
+            "roofline_seconds": roofline,
+            "roofline_pct": 100.0 * roofline / seconds,
+            **extra,
+        }
+        ref = BPREF_REFERENCE.get(name)
+        ref_text = f"  (B-Pref: {ref})" if ref else ""
+        print(f"{name:28s} {seconds * 1e3:10.2f} ms  {1 / seconds:9.2f}/s  {flops / 1e9:8.2f} GFLOP  "
+              f"{100 * roofline / seconds:5.1f}% roofline{ref_text}")
+
+    # ------------------------------------------------------------------ SAC updates
+    generator = torch.Generator(device=device)
+    generator.manual_seed(0)
+    plain_seconds = {}
+    for name, units, batch in (("sac_update_paper", 1024, 1024), ("sac_update_small", 256, 256)):
+        config = replace(SACConfig(), hidden_units=units, hidden_layers=2, batch_size=batch)
+        agent = SACAgent(OBS_DIM, ACT_DIM, config, device=device, generator=generator)
+        data = random_batch(batch, device, rng)
+        step = iter(range(10**9))
+        seconds = seconds_per_call(lambda a=agent, d=data, s=step: a.update(d, next(s), return_metrics=False), device, min_time)
+        # Average over the update schedule: the actor steps every call (actor_update_every=1).
+        record(name, seconds, sac_update_flops(OBS_DIM, ACT_DIM, config), units=units, batch=batch)
+        plain_seconds[name] = seconds
+
+    # ------------------------------------------------------------------ unsupervised updates
+    config = replace(SACConfig(), hidden_units=1024, hidden_layers=2, batch_size=1024)
+    agent = SACAgent(OBS_DIM, ACT_DIM, config, device=device, generator=generator)
+    entropy = StateEntropyReward(k=5, device=device)
+    for states_count in (20_000, 100_000):
+        buffer = filled_buffer(states_count, rng)
+        states = torch.from_numpy(buffer.obs).to(device)
+        step = iter(range(10**9))
+
+        def unsup_update(buffer: ReplayBuffer = buffer, states: torch.Tensor = states, step=step) -> None:
+            data = TransitionBatch.from_numpy(**buffer.sample(1024, rng), device=device)
+            rewards = entropy(data.next_obs, states)
+            agent.update(TransitionBatch(data.obs, data.actions, rewards, data.next_obs, data.not_terminated), next(step), return_metrics=False)
+
+        seconds = seconds_per_call(unsup_update, device, min_time)
+        knn_flops = 2 * 1024 * states_count * (OBS_DIM + 1)
+        record(
+            f"unsup_update_{states_count // 1000}k", seconds, sac_update_flops(OBS_DIM, ACT_DIM, config) + knn_flops,
+            states=states_count, cost_vs_plain_update=seconds / plain_seconds["sac_update_paper"],
+        )
+
+    # ------------------------------------------------------------------ relabel
+    reward_config = RewardModelConfig()
+    reward_gen = torch.Generator(device=device)
+    reward_gen.manual_seed(0)
+    ensemble = RewardEnsemble(OBS_DIM, ACT_DIM, reward_config, device=device, generator=reward_gen)
+    for size, label in ((100_000, "100k"), (1_000_000, "1M")):
+        buffer = filled_buffer(size, rng)
+        seconds = seconds_per_call(lambda b=buffer: b.relabel(ensemble.predict), device, min_time, rounds=1 if size > 100_000 else 3)
+        record(f"relabel_{label}", seconds, size * reward_flops_per_transition(reward_config), transitions=size)
+
+    # ------------------------------------------------------------------ query selection
+    buffer = filled_buffer(100_000, rng)
+    sampler = make_sampler("disagreement", candidate_multiplier=10)
+
+    def select() -> None:
+        segments = buffer.sample_segments(1000, SEGMENT, rng)
+        pairs = SegmentPairs(segments.subset(np.arange(500)), segments.subset(np.arange(500, 1000)))
+        sampler.select(pairs, 50, rng, ensemble.preference_probabilities, None)
+
+    seconds = seconds_per_call(select, device, min_time)
+    record("select_50_disagreement", seconds, 1000 * SEGMENT * reward_flops_per_transition(reward_config), candidates=500)
+
+    # ------------------------------------------------------------------ reward training pass
+    pairs = 500
+    obs = rng.standard_normal((2, pairs, SEGMENT, OBS_DIM), dtype=np.float32)
+    act = rng.uniform(-1, 1, (2, pairs, SEGMENT, ACT_DIM)).astype(np.float32)
+    labels = rng.integers(0, 2, pairs).astype(np.float32)
+    one_pass = replace(reward_config, max_epochs=1, batch_size=128)
+    trainer = PreferenceRewardTrainer(ensemble, one_pass, rng=np.random.default_rng(1))
+    seconds = seconds_per_call(lambda: trainer.train(obs[0], act[0], obs[1], act[1], labels), device, min_time)
+    record("reward_pass_500", seconds, 2 * pairs * SEGMENT * reward_flops_per_transition(reward_config, forward_only=False),
+           pairs=pairs, batch=128)
+
+    result = {
+        "machine": machine(),
+        "device": str(device),
+        "matmul_peak_gflops": peak,
+        "figures": figures,
+        "bpref_reference": BPREF_REFERENCE,
+        "targets": {
+            "sac_update_paper": ">= 90% roofline",
+            "sac_update_small": ">= 85 updates/s",
+            "unsup_update_100k": "cost_vs_plain_update <= 1.5",
+            "relabel / select / reward pass": ">= 85% roofline",
+        },
+        "quick": args.quick,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(f"written: {out}")
+
+
+if __name__ == "__main__":
+    main()
