@@ -116,3 +116,18 @@ def test_errors():
         StateEntropyReward(k=5)(torch.zeros(2, 3), torch.zeros(5, 3))
     with pytest.raises(ValueError, match=r"\(B, d\) and \(N, d\)"):
         knn_distance(torch.zeros(2, 3), torch.zeros(10, 4), 1)
+
+
+def test_knn_exact_under_reduced_matmul_precision():
+    # bf16 (AMX CPUs) / TF32 (CUDA) matmuls would make the group pre-selection approximate.
+    rng = np.random.default_rng(5)
+    states = rng.normal(size=(5000, 24)).astype(np.float32)
+    queries = states[:64]
+    previous = torch.get_float32_matmul_precision()
+    torch.set_float32_matmul_precision("medium")
+    try:
+        got = knn_distance(torch.from_numpy(queries), torch.from_numpy(states), 6)
+        assert torch.get_float32_matmul_precision() == "medium"  # restored
+    finally:
+        torch.set_float32_matmul_precision(previous)
+    np.testing.assert_allclose(got.numpy(), brute_force(queries, states, 6), rtol=1e-5)

@@ -18,6 +18,8 @@ distances costs several times the matmul on CPU; a group minimum is one streamin
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import torch
@@ -60,7 +62,27 @@ class StateEntropyConfig:
         return self.k + 1 if self.self_in_states else self.k
 
 
+@contextlib.contextmanager
+def _full_precision_matmul() -> Iterator[None]:
+    """fp32 matmuls inside, whatever ``torch.set_float32_matmul_precision`` says outside.
+
+    With "medium"/"high" (bf16 on AMX CPUs, TF32 on CUDA) the group pre-selection picks wrong
+    groups now and then (measured: up to 0.3% error in the k-NN distance); the selection
+    matmul is a small part of an unsupervised update, so exactness wins.
+    """
+    previous = torch.get_float32_matmul_precision()
+    if previous == "highest":
+        yield
+        return
+    torch.set_float32_matmul_precision("highest")
+    try:
+        yield
+    finally:
+        torch.set_float32_matmul_precision(previous)
+
+
 @torch.no_grad()
+@_full_precision_matmul()
 def knn_distance(
     queries: torch.Tensor,
     states: torch.Tensor,

@@ -175,7 +175,9 @@ class PebbleLoop:
         batch = TransitionBatch.from_numpy(**data, device=p.device)
         if intrinsic:
             assert p.entropy is not None
-            rewards = p.entropy(batch.next_obs, self._buffered_states())
+            # B-Pref scores the batch's obs (which are buffer rows, so the zero self-distance is
+            # skipped exactly); next_obs that end an episode are not in the buffer.
+            rewards = p.entropy(batch.obs, self._buffered_states())
             batch = TransitionBatch(batch.obs, batch.actions, rewards, batch.next_obs, batch.not_terminated)
         return batch
 

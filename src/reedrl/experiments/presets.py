@@ -66,6 +66,9 @@ SUITE_DEFAULTS["toy"] = {
     "sac.actor_lr": 1e-3,
     "sac.critic_lr": 1e-3,
     "reward.max_epochs": 50,
+    # B-Pref stops reward training at 0.97 train accuracy; on this toy that under-fits the
+    # reward near the goal (measured: 2 of 3 seeds stall at about -30), so train all epochs.
+    "reward.stop_accuracy": 1.0,
     "pebble.num_seed_steps": 500,
     "pebble.num_unsup_steps": 500,
     "pebble.feedback": 100,
