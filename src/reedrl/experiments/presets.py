@@ -98,23 +98,23 @@ TASK_PRESETS: dict[str, dict[str, Any]] = {
 
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {},
-    # A few-minute CPU demo, not a result: small networks, a short schedule, 2 sessions.
+    # A few-minute CPU demo, not a result: small networks (SAC 2 x 256, batch 256), 20k steps,
+    # 5 feedback sessions of 20 queries.
     "demo": {
-        "steps": 8000,
-        "episode_length": 500,
-        "eval_every": 4000,
+        "steps": 20_000,
+        "eval_every": 10_000,
         "eval_episodes": 2,
-        "checkpoint_every": 4000,
+        "checkpoint_every": 5000,
         "sac.hidden_units": 256,
         "sac.hidden_layers": 2,
         "sac.batch_size": 256,
         "pebble.num_seed_steps": 1000,
-        "pebble.num_unsup_steps": 2000,
-        "pebble.feedback": 60,
+        "pebble.num_unsup_steps": 4000,
+        "pebble.feedback": 100,
         "pebble.queries_per_session": 20,
-        "pebble.session_every": 2000,
+        "pebble.session_every": 3000,
         "pebble.segment_length": 50,
-        "reward.max_epochs": 20,
+        "reward.max_epochs": 50,
     },
 }
 """Named bundles of overrides: ``paper`` (default, the paper's settings) and ``demo``."""
