@@ -81,3 +81,15 @@ def test_bad_capacity_and_empty_sampling():
         ReplayBuffer(1, 1, 0)
     with pytest.raises(RuntimeError, match="no complete episode"):
         ReplayBuffer(1, 1, 10).sample_segments(1, 5, np.random.default_rng(0))
+
+
+def test_future_pairs_stay_in_episode_and_include_the_running_one():
+    buffer = ReplayBuffer(obs_dim=1, act_dim=1, capacity=25)
+    fill(buffer, steps=43, episode_length=10)  # episodes 20-29, 30-39 complete; 40-42 running; 18-19 partial
+    i, j = buffer.future_pairs(k=1)
+    assert sorted(buffer.obs[i, 0].astype(int)) == list(range(20, 43))
+    np.testing.assert_array_equal(buffer.next_obs[j, 0], buffer.obs[i, 0] + 1)
+    i, j = buffer.future_pairs(k=3)
+    starts = buffer.obs[i, 0].astype(int)
+    assert sorted(starts) == [*range(20, 28), *range(30, 38), 40]
+    np.testing.assert_array_equal(buffer.next_obs[j, 0], starts + 3)  # s_{t+3}

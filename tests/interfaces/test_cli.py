@@ -24,6 +24,10 @@ def read_csv(path):
         (["train", "walker-walk", "--steps", "0"], "steps"),
         (["train", "walker-walk", "--set", "sac.bogus=1"], "sac.bogus"),
         (["train", "walker-walk", "--device", "tpu"], "device"),
+        (["train", "walker-walk", "--aux", "reed-magic"], "reed-contrastive"),
+        (["train", "walker-walk", "--aux", "reed-contrastive", "--algo", "sac"], "algo pebble"),
+        (["train", "walker-walk", "--aux", "reed-contrastive", "--reward-net", "base"], "reward.network=saf"),
+        (["train", "walker-walk", "--set", "reed.temperature=0"], "reed.temperature"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle):
@@ -99,3 +103,25 @@ def test_end_to_end_cli_run(tmp_path, task, algo, tiny_args):
         assert summary["feedback_used"] == 0
     assert (run / "checkpoints" / "LATEST").is_file()
     assert any((run / "tb").iterdir())
+
+
+@pytest.mark.parametrize("task", ["dmc/walker-walk", "metaworld/button-press-v3"])
+@pytest.mark.parametrize("aux", ["reed-distillation", "reed-contrastive", "saf"])
+def test_end_to_end_reed_and_saf_ablation(tmp_path, task, aux, tiny_args):
+    out = tmp_path / "runs"
+    extra = ["--reward-net", "saf"] if aux == "saf" else ["--aux", aux, "--set", "reed.epochs=2", "--set", "reed.batch_size=64"]
+    result = run_cli("train", task, "--steps", "600", "--out", str(out), "--no-progress", *tiny_args, *extra)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = out / f"{task.split('/')[1]}-pebble-s0"
+    config = json.loads((run / "config.json").read_text())["config"]
+    assert config["reward"]["network"] == "saf"
+    assert config["aux"] == ("none" if aux == "saf" else aux)
+    sessions = read_csv(run / "sessions.csv")
+    assert len(sessions) == 1 and float(sessions[0]["reward/accuracy"]) >= 0.0
+    if aux == "saf":
+        assert "reed/holdout_loss" not in sessions[0]
+    else:
+        # 400 transitions buffered at the first session: 320 train / 80 held out
+        assert float(sessions[0]["reed/transitions"]) == 400
+        for key in ("reed/holdout_loss", "reed/embedding_std", "reed/consecutive_cosine"):
+            assert np.isfinite(float(sessions[0][key])), key

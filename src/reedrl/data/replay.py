@@ -141,6 +141,27 @@ class ReplayBuffer:
             start_indices=index[:, 0],
         )
 
+    def future_pairs(self, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Ring indices ``(i, j)`` of every stored transition whose state k steps later is in
+        the same episode: ``obs[i]``, ``actions[i]`` -> ``next_obs[j]`` with ``j = i + k - 1``.
+
+        Covers complete episodes still fully stored and the episode in progress (REED's
+        SPR dataset, paper Alg. 1).
+        """
+        runs = list(self._episodes)
+        oldest = max(0, self.total_added - self.capacity)
+        start = max(self._episode_start, oldest)
+        if self.total_added > start:
+            runs.append((start, self.total_added - start))
+        if not runs:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        table = np.asarray(runs, dtype=np.int64)
+        counts = np.maximum(table[:, 1] - k + 1, 0)
+        first = np.repeat(table[:, 0], counts)
+        offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        starts = first + offsets
+        return starts % self.capacity, (starts + k - 1) % self.capacity
+
     # ------------------------------------------------------------------ persistence
     def save(self, directory: Path) -> None:
         """Write the stored part of the buffer into ``directory`` (created)."""

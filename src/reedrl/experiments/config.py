@@ -14,10 +14,13 @@ import yaml
 from reedrl.agents import SACConfig
 from reedrl.algorithms.config import PebbleConfig
 from reedrl.errors import ConfigError
+from reedrl.reed.config import REEDConfig
 from reedrl.rewards import RewardModelConfig
 
 ALGORITHMS = ("sac", "pebble")
 """``sac``: SAC on the ground-truth reward (the normalised-return reference); ``pebble``: PEBBLE."""
+AUXILIARY_TASKS = ("none", "reed-distillation", "reed-contrastive")
+"""Auxiliary tasks of the reward model: none (PEBBLE), REED with either SSL objective (paper Sec. 4)."""
 
 
 @dataclass(frozen=True)
@@ -49,10 +52,19 @@ class RunConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     reward: RewardModelConfig = field(default_factory=RewardModelConfig)
     pebble: PebbleConfig = field(default_factory=PebbleConfig)
+    aux: str = "none"
+    """Auxiliary task of the reward model: none, reed-distillation, reed-contrastive."""
+    reed: REEDConfig = field(default_factory=REEDConfig)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ConfigError(f"unknown algo {self.algo!r}; valid choices: {', '.join(ALGORITHMS)}")
+        if self.aux not in AUXILIARY_TASKS:
+            raise ConfigError(f"unknown aux {self.aux!r}; valid choices: {', '.join(AUXILIARY_TASKS)}")
+        if self.aux != "none" and self.algo != "pebble":
+            raise ConfigError(f"aux={self.aux} needs --algo pebble (it trains the learned reward), got algo={self.algo}")
+        if self.aux.startswith("reed-") and self.reward.network != "saf":
+            raise ConfigError(f"aux={self.aux} needs reward.network=saf (REED shares the SAF encoders), got {self.reward.network!r}")
         for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
@@ -61,6 +73,11 @@ class RunConfig:
         if self.episode_length is not None and self.episode_length <= 0:
             raise ConfigError(f"episode_length must be positive, got {self.episode_length}")
         _check_learning_rates(self)
+
+    @property
+    def reed_objective(self) -> str | None:
+        """``distillation``/``contrastive`` when REED is on, else None."""
+        return self.aux.removeprefix("reed-") if self.aux.startswith("reed-") else None
 
     @property
     def capacity(self) -> int:

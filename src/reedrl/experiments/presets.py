@@ -96,6 +96,31 @@ TASK_PRESETS: dict[str, dict[str, Any]] = {
 }
 """The paper's nine tasks. Any other suite task runs with its suite's defaults."""
 
+# SAF/SPR embedding sizes (Paper T6) and REED training rows for state observations (Paper T5).
+# "T5 button press" stands in for the MetaWorld tasks T5 has no state row for.
+_REED_DMC_SGD = {"reed.lr": 1e-3, "reed.epochs": 20, "reed.batch_size": 12, "reed.optimizer": "sgd", "reed.k": 1}
+REED_PRESETS: dict[str, dict[str, Any]] = {
+    "dmc": {  # walker's rows stand in for DMC tasks without their own
+        "reward.state_embed_size": 20, "reward.action_embed_size": 10, "reed.comparison_units": 5, **_REED_DMC_SGD,
+    },
+    "metaworld": {  # Paper T6 MetaWorld sizes; T5 button press row
+        "reward.state_embed_size": 30, "reward.action_embed_size": 4, "reed.comparison_units": 5,
+        "reed.lr": 1e-4, "reed.epochs": 10, "reed.batch_size": 128, "reed.optimizer": "adam", "reed.k": 1,
+    },
+    "toy": {"reward.state_embed_size": 8, "reward.action_embed_size": 4, "reed.comparison_units": 4,
+            "reed.lr": 1e-3, "reed.epochs": 5, "reed.batch_size": 128, "reed.optimizer": "adam"},
+    "dmc/walker-walk": {},  # Paper T5/T6 walker = the DMC defaults above
+    "dmc/cheetah-run": {"reward.state_embed_size": 17, "reward.action_embed_size": 6, "reed.comparison_units": 4},
+    "dmc/quadruped-walk": {
+        "reward.state_embed_size": 78, "reward.action_embed_size": 12, "reed.comparison_units": 10,
+        "reed.lr": 1e-4, "reed.epochs": 20, "reed.batch_size": 128, "reed.optimizer": "adam",
+    },
+    "metaworld/sweep-into-v3": {
+        "reed.lr": 5e-5, "reed.epochs": 5, "reed.batch_size": 256,  # Paper T5 sweep into
+        "reed.every_n_updates": 5,  # Paper App. H: REED every 5th reward update for sweep-into
+    },
+}
+
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {},
     # A few-minute CPU demo, not a result: small networks (SAC 2 x 256, batch 256), 20k steps,
@@ -115,6 +140,11 @@ PROFILES: dict[str, dict[str, Any]] = {
         "pebble.session_every": 3000,
         "pebble.segment_length": 50,
         "reward.max_epochs": 50,
+        # used with --aux reed-*: fewer, larger SPR batches than Paper T5 (SGD, batch 12, 20 epochs)
+        "reed.epochs": 5,
+        "reed.batch_size": 128,
+        "reed.optimizer": "adam",
+        "reed.lr": 1e-4,
     },
 }
 """Named bundles of overrides: ``paper`` (default, the paper's settings) and ``demo``."""
@@ -125,6 +155,7 @@ def resolve_config(
     algo: str = "pebble",
     profile: str = "paper",
     overrides: dict[str, Any] | None = None,
+    aux: str = "none",
 ) -> RunConfig:
     """Build the run config for ``task`` from the presets, a profile and dotted overrides.
 
@@ -135,12 +166,20 @@ def resolve_config(
     suite = name.split("/", 1)[0]
     if profile not in PROFILES:
         raise UnknownNameError("profile", profile, PROFILES)
-    layers = {**SUITE_DEFAULTS[suite], **TASK_PRESETS.get(name, {}), **PROFILES[profile]}
+    layers = {
+        **SUITE_DEFAULTS[suite],
+        **TASK_PRESETS.get(name, {}),
+        **REED_PRESETS[suite],
+        **REED_PRESETS.get(name, {}),
+        **PROFILES[profile],
+    }
+    if aux.startswith("reed-"):
+        layers["reward.network"] = "saf"  # REED shares the SAF network's encoders (paper Sec. 4)
     user = dict(overrides or {})
     if "pebble.feedback" in user and "pebble.queries_per_session" not in user:
         user["pebble.queries_per_session"] = _queries_for(suite, user["pebble.feedback"])
     base = RunConfig(task=name, algo="sac").to_dict()
-    merged = nested_update(base, {**layers, **user, "algo": algo, "task": name})
+    merged = nested_update(base, {**layers, **user, "algo": algo, "task": name, "aux": aux})
     return RunConfig.from_dict(merged)
 
 

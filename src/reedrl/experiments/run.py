@@ -66,6 +66,12 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
             **pebble.teacher_overrides,
         )
         parts.sampler = make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
+        if config.reed_objective is not None:
+            from reedrl.reed.task import REEDHook
+
+            parts.hooks.append(
+                REEDHook(config.reed, config.reed_objective, parts.reward_model, torch_generator(config.seed, "reed", device=device))
+            )
         if resume and run_dir.preferences_path.exists():
             parts.preferences = PreferenceDataset.open(run_dir.preferences_path)
         else:
@@ -145,7 +151,7 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
                 state = _restore(parts, saved)
             except (OSError, KeyError, RuntimeError, ValueError, EOFError) as exc:
                 raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({exc})") from None
-        for filename in ("eval.csv", "episodes.csv"):
+        for filename in ("eval.csv", "episodes.csv", "sessions.csv"):
             run_dir.truncate_csv(filename, state.step)
 
     logger = RunLogger(run_dir.path, purge_step=state.step if resume else None)
@@ -163,6 +169,7 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
             logger.scalars({"train/episode_return": data["episode_return"]}, s.step)
         elif event == "session":
             logger.scalars(data, s.step)
+            logger.row("sessions.csv", {"step": s.step, "session": s.sessions, **data})
         elif event == "eval":
             returns, successes = data["returns"], data["successes"]
             row = {

@@ -25,6 +25,8 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("task", nargs="?", help="task, e.g. walker-walk, dmc/cheetah-run, metaworld/button-press-v3")
     train.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR from its last checkpoint")
     train.add_argument("--algo", default="pebble", help="sac (ground-truth reward) or pebble (default)")
+    train.add_argument("--aux", default="none", help="reward auxiliary task: none, reed-distillation, reed-contrastive")
+    train.add_argument("--reward-net", help="reward network: base (PEBBLE) or saf (the SAF ablation; REED implies saf)")
     train.add_argument("--profile", default="paper", help="preset bundle: paper (default) or demo (a few CPU minutes)")
     train.add_argument("--teacher", help="synthetic teacher: oracle, mistake, noisy, skip, myopic, equal")
     train.add_argument("--sampler", help="query sampler: uniform, disagreement, entropy, kcenter, ...")
@@ -68,13 +70,13 @@ def _train(args: argparse.Namespace) -> int:
     if not args.task:
         raise ReedrlError("train needs a TASK (see `reedrl tasks`) or --resume RUN_DIR")
     overrides: dict[str, Any] = {}
-    for flag, key in (("teacher", "pebble.teacher"), ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"),
+    for flag, key in (("reward_net", "reward.network"), ("teacher", "pebble.teacher"), ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"),
                       ("steps", "steps"), ("device", "device")):
         if getattr(args, flag) is not None:
             overrides[key] = getattr(args, flag)
     overrides["seed"] = args.seed
     overrides.update(dict(parse_override(text) for text in args.overrides))
-    config = resolve_config(args.task, algo=args.algo, profile=args.profile, overrides=overrides)
+    config = resolve_config(args.task, algo=args.algo, profile=args.profile, overrides=overrides, aux=args.aux)
     check_components(config)
     if args.print_config:
         print(config.to_json())

@@ -30,7 +30,8 @@ class RewardModelConfig:
 
     network: str = "base"
     """Member architecture, a name in ``REWARD_NETWORKS``; "base" is PEBBLE's concat(s, a) MLP
-    (SPEC.md "Reward model", paper Table "Architecture hyper-parameters", Base Reward)."""
+    (SPEC.md "Reward model", paper Table "Architecture hyper-parameters", Base Reward);
+    "saf" is REED's state-action fusion net (paper Sec. 4.1, ``reedrl.rewards.saf``)."""
 
     ensemble_size: int = 3
     """Members E. Paper Sec. 5 ("an ensemble of three networks", after PEBBLE/B-Pref)."""
@@ -40,6 +41,15 @@ class RewardModelConfig:
 
     hidden_layers: int = 3
     """Hidden layers. Paper architecture table, Base/SAF Reward: 3."""
+
+    state_embed_size: int = 20
+    """SAF network ("saf") only: width of the state embedding z_s. Paper architecture table,
+    SAF Reward / SPR Net, state embed size: 20 walker (the default), 17 cheetah,
+    78 quadruped, 30 MetaWorld (same for state and image observations)."""
+
+    action_embed_size: int = 10
+    """SAF network ("saf") only: width of the action embedding z_a. Paper architecture table,
+    action embed size: 10 walker (the default), 6 cheetah, 12 quadruped, 4 MetaWorld."""
 
     negative_slope: float = 0.01
     """LeakyReLU slope. Paper appendix listings: ``nn.LeakyReLU(negative_slope=1e-2)``."""
@@ -88,6 +98,8 @@ class RewardModelConfig:
             "ensemble_size",
             "hidden_units",
             "hidden_layers",
+            "state_embed_size",
+            "action_embed_size",
             "max_epochs",
             "predict_chunk_size",
         )
@@ -224,8 +236,17 @@ def sharded_mlp_forward(mlp: EnsembleMLP, x: torch.Tensor, shards: int) -> torch
 
 RewardNetworkFactory = Callable[[int, int, RewardModelConfig], nn.Module]
 
+
+def _saf_network(obs_dim: int, act_dim: int, config: RewardModelConfig) -> nn.Module:
+    # Imported on use: reedrl.rewards.saf imports this module (config, init helpers).
+    from reedrl.rewards.saf import SAFRewardNetwork
+
+    return SAFRewardNetwork(obs_dim, act_dim, config)
+
+
 REWARD_NETWORKS: dict[str, RewardNetworkFactory] = {
     "base": BaseRewardNetwork,
+    "saf": _saf_network,
 }
 """Member architectures by name: ``factory(obs_dim, act_dim, config) -> RewardNetwork``."""
 

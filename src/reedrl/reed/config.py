@@ -1,0 +1,56 @@
+"""Settings of the REED self-supervised temporal-consistency task (paper Sec. 4, Table 5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from reedrl.errors import ConfigError
+
+OBJECTIVES = ("distillation", "contrastive")
+OPTIMIZERS = ("sgd", "adam")
+
+
+@dataclass(frozen=True)
+class REEDConfig:
+    """REED trains the SPR task on every buffered (s, a, s_{t+k}) before a reward update.
+
+    Defaults are the paper's walker row of Table 5 (state observations); the presets set the
+    other tasks' rows. The objective is chosen by the run's ``aux`` (``reed-distillation``:
+    SimSiam -cos with a prediction head; ``reed-contrastive``: SimCLR NT-Xent).
+    """
+
+    epochs: int = 20
+    """Passes over the buffered transitions per REED update (paper T5: 20 walker)."""
+    batch_size: int = 12
+    """Transitions per SPR step (paper T5: 12 walker)."""
+    optimizer: str = "sgd"
+    """``sgd`` or ``adam`` (paper T5: SGD walker/cheetah, Adam elsewhere)."""
+    lr: float = 1e-3
+    """Learning rate (paper T5: 1e-3 walker)."""
+    k: int = 1
+    """Predict the latent state k steps ahead (paper T5: 1 for state observations)."""
+    temperature: float = 0.005
+    """NT-Xent temperature (paper T5 caption: 0.005; ml-reed configs use 0.5 DMC, 0.1 MetaWorld)."""
+    comparison_units: int = 5
+    """Projection size the prediction and target are compared in (paper T6: 5 walker)."""
+    holdout_fraction: float = 0.2
+    """Transitions held out to log the consistency loss (SPEC.md: 80/20 split)."""
+    every_n_updates: int = 1
+    """Run REED before every n-th reward update (paper Sec. H: every 5th for sweep-into)."""
+    freeze_encoder: bool = False
+    """Freeze the shared encoders and trunk during preference training (an option, not the paper's)."""
+    max_transitions: int | None = None
+    """Use at most this many (most recent) transitions per REED update (None: all, the paper)."""
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in OPTIMIZERS:
+            raise ConfigError(f"reed.optimizer: {self.optimizer!r}; valid choices: {', '.join(OPTIMIZERS)}")
+        for name in ("epochs", "batch_size", "k", "comparison_units", "every_n_updates"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"reed.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.temperature > 0:
+            raise ConfigError(f"reed.temperature must be > 0, got {self.temperature}")
+        if not 0.0 <= self.holdout_fraction < 1.0:
+            raise ConfigError(f"reed.holdout_fraction must lie in [0, 1), got {self.holdout_fraction}")
+        if self.max_transitions is not None and self.max_transitions < 2:
+            raise ConfigError(f"reed.max_transitions must be >= 2 or None, got {self.max_transitions}")

@@ -1,0 +1,100 @@
+"""The REED schedule as the loop runs it: trains shared modules from the buffer, logs diagnostics."""
+
+import numpy as np
+import pytest
+import torch
+
+from reedrl.algorithms.hooks import SessionContext
+from reedrl.data.preferences import PreferenceDataset
+from reedrl.data.replay import ReplayBuffer
+from reedrl.reed.config import REEDConfig
+from reedrl.reed.task import REEDHook
+from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble, RewardModelConfig
+
+OBS, ACT = 4, 2
+
+
+def linear_system_buffer(steps: int = 600, episode_length: int = 100, seed: int = 0) -> ReplayBuffer:
+    rng = np.random.default_rng(seed)
+    a = np.linalg.qr(rng.standard_normal((OBS, OBS)))[0].astype(np.float32) * 0.95
+    b = rng.standard_normal((OBS, ACT)).astype(np.float32) * 0.3
+    buffer = ReplayBuffer(OBS, ACT, capacity=steps)
+    obs = rng.standard_normal(OBS).astype(np.float32)
+    for t in range(steps):
+        action = rng.uniform(-1, 1, ACT).astype(np.float32)
+        next_obs = a @ obs + b @ action
+        end = (t + 1) % episode_length == 0
+        buffer.add(obs, action, 0.0, 0.0, next_obs, False, end)
+        obs = rng.standard_normal(OBS).astype(np.float32) if end else next_obs
+    return buffer
+
+
+def make_hook(objective: str, **overrides) -> tuple[REEDHook, RewardEnsemble]:
+    reward_config = RewardModelConfig(network="saf", hidden_units=32, state_embed_size=6, action_embed_size=3)
+    generator = torch.Generator().manual_seed(0)
+    ensemble = RewardEnsemble(OBS, ACT, reward_config, device="cpu", generator=generator)
+    config = REEDConfig(**{"epochs": 3, "batch_size": 64, "optimizer": "adam", "lr": 1e-3, "comparison_units": 4, **overrides})
+    return REEDHook(config, objective, ensemble, torch.Generator().manual_seed(1)), ensemble
+
+
+def context(buffer: ReplayBuffer, ensemble: RewardEnsemble, session: int = 0) -> SessionContext:
+    return SessionContext(0, session, buffer, ensemble, PreferenceDataset.in_memory(OBS, ACT, 5), np.random.default_rng(session))
+
+
+def snapshot(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {name: p.detach().clone() for name, p in module.named_parameters()}
+
+
+@pytest.mark.parametrize("objective", ["distillation", "contrastive"])
+def test_reed_update_trains_shared_modules_only_and_reports_diagnostics(objective):
+    hook, ensemble = make_hook(objective)
+    buffer = linear_system_buffer()
+    head_before = [p.detach().clone() for p in ensemble.network.head_parameters()]
+    shared_before = [p.detach().clone() for p in ensemble.network.shared_parameters()]
+    metrics = hook.before_reward_update(context(buffer, ensemble))
+    assert all(torch.equal(a, b) for a, b in zip(head_before, ensemble.network.head_parameters(), strict=True))
+    assert all(not torch.equal(a, b) for a, b in zip(shared_before, ensemble.network.shared_parameters(), strict=True))
+    assert metrics["reed/transitions"] == 600
+    assert metrics["reed/steps"] == 3 * (480 // 64 + (480 % 64 >= 2))
+    for key in ("reed/holdout_loss", "reed/embedding_std", "reed/consecutive_cosine", "reed/train_loss"):
+        assert np.isfinite(metrics[key]), key
+
+
+def test_held_out_consistency_improves_over_updates():
+    hook, ensemble = make_hook("distillation", epochs=5)
+    buffer = linear_system_buffer(steps=1000)
+    first = hook.before_reward_update(context(buffer, ensemble, 0))["reed/holdout_loss"]
+    for session in range(1, 4):
+        last = hook.before_reward_update(context(buffer, ensemble, session))["reed/holdout_loss"]
+    assert last < first - 0.05 and last < -0.8  # -cos: closer to -1 is better
+
+
+def test_every_nth_update_and_frozen_encoder():
+    hook, ensemble = make_hook("contrastive", every_n_updates=2, freeze_encoder=True)
+    buffer = linear_system_buffer()
+    assert hook.before_reward_update(context(buffer, ensemble, 0))  # update 1 runs
+    assert all(not p.requires_grad for p in ensemble.network.shared_parameters())
+    shared = [p.detach().clone() for p in ensemble.network.shared_parameters()]
+    assert hook.before_reward_update(context(buffer, ensemble, 1)) == {}  # update 2 skipped
+    # preference training leaves the frozen encoder alone but trains the head
+    trainer = PreferenceRewardTrainer(ensemble, ensemble.config, rng=np.random.default_rng(0))
+    segments = buffer.sample_segments(40, 5, np.random.default_rng(0))
+    head = [p.detach().clone() for p in ensemble.network.head_parameters()]
+    trainer.train(segments.obs[:20], segments.actions[:20], segments.obs[20:], segments.actions[20:],
+                  np.ones(20, np.float32), batch_size=10)
+    assert all(torch.equal(a, b) for a, b in zip(shared, ensemble.network.shared_parameters(), strict=True))
+    assert any(not torch.equal(a, b) for a, b in zip(head, ensemble.network.head_parameters(), strict=True))
+    assert hook.before_reward_update(context(buffer, ensemble, 2))  # update 3 runs, trains the encoder again
+    assert any(not torch.equal(a, b) for a, b in zip(shared, ensemble.network.shared_parameters(), strict=True))
+
+
+def test_state_dict_roundtrip_continues_identically():
+    hook_a, ensemble_a = make_hook("contrastive")
+    buffer = linear_system_buffer()
+    hook_a.before_reward_update(context(buffer, ensemble_a, 0))
+    hook_b, ensemble_b = make_hook("contrastive")
+    ensemble_b.load_state_dict(ensemble_a.state_dict())
+    hook_b.load_state_dict(hook_a.state_dict())
+    a = hook_a.before_reward_update(context(buffer, ensemble_a, 1))
+    b = hook_b.before_reward_update(context(buffer, ensemble_b, 1))
+    assert a["reed/holdout_loss"] == b["reed/holdout_loss"]
