@@ -229,6 +229,35 @@ def main() -> None:
     record("reward_pass_500", seconds, 2 * pairs * SEGMENT * reward_flops_per_transition(reward_config, forward_only=False),
            pairs=pairs, batch=128)
 
+    # ------------------------------------------------------------------ REED (issue #3)
+    from reedrl.algorithms.hooks import SessionContext
+    from reedrl.data.preferences import PreferenceDataset
+    from reedrl.reed.config import REEDConfig
+    from reedrl.reed.task import REEDHook
+
+    saf_config = replace(reward_config, network="saf", state_embed_size=20, action_embed_size=10)
+    saf_gen = torch.Generator(device=device)
+    saf_gen.manual_seed(0)
+    saf = RewardEnsemble(OBS_DIM, ACT_DIM, saf_config, device=device, generator=saf_gen)
+    buffer = filled_buffer(1_000_000, rng)
+    seconds = seconds_per_call(lambda: buffer.relabel(saf.predict), device, min_time, rounds=1)
+    saf_widths = [saf_config.state_embed_size + saf_config.action_embed_size, *[256] * 3, 1]
+    saf_flops = saf_config.ensemble_size * (
+        mlp_matmul_flops(saf_widths, 1) + 2 * OBS_DIM * saf_config.state_embed_size + 2 * ACT_DIM * saf_config.action_embed_size
+    )
+    record("relabel_1M_saf", seconds, 1_000_000 * saf_flops, transitions=1_000_000)
+
+    # One REED epoch over 100k transitions at the paper's walker settings (Table 5: SGD, lr 1e-3,
+    # batch 12, contrastive): 80k training transitions -> 6667 SPR steps.
+    reed_buffer = filled_buffer(100_000, rng)
+    hook = REEDHook(REEDConfig(epochs=1), "contrastive", saf, torch.Generator(device=device).manual_seed(1))
+    context = SessionContext(0, 0, reed_buffer, saf, PreferenceDataset.in_memory(OBS_DIM, ACT_DIM, SEGMENT), rng)
+    seconds = seconds_per_call(lambda: hook.before_reward_update(context), device, min_time, rounds=1)
+    # per SPR step (batch 12): trunk fwd+bwd on s_t (3x), state encoder fwd on s_{t+1}, small heads
+    spr_step = 3 * 12 * saf_flops
+    record("reed_epoch_100k_walker", seconds, 80_000 / 12 * spr_step, transitions=100_000, batch=12,
+           note="paper walker REED settings; FLOPs approximate (trunk and encoders, heads ignored)")
+
     # The peak drifts on a shared machine: take the better of the two measurements, so the
     # roofline percentages are conservative.
     peak_end = matmul_peak(device, min_time)

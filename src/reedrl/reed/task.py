@@ -77,26 +77,29 @@ class REEDHook(LoopHook):
         num_holdout = int(round(cfg.holdout_fraction * len(order)))
         holdout, train = order[:num_holdout], order[num_holdout:]
 
-        def tensors(rows: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-            def t(x: np.ndarray) -> torch.Tensor:
-                return torch.as_tensor(x, device=self.device)
+        def t(x: np.ndarray) -> torch.Tensor:
+            return torch.as_tensor(x, device=self.device)
 
-            return t(buffer.obs[index[rows]]), t(buffer.actions[index[rows]]), t(buffer.next_obs[target_index[rows]])
+        # Gather the SPR dataset once; each epoch permutes it with one index_select per array,
+        # so a step only slices (the paper's batch of 12 makes per-step overhead dominant).
+        data = (t(buffer.obs[index]), t(buffer.actions[index]), t(buffer.next_obs[target_index]))
+
+        def rows_of(rows: np.ndarray) -> tuple[torch.Tensor, ...]:
+            picked = torch.as_tensor(rows, device=self.device)
+            return tuple(x.index_select(0, picked) for x in data)
 
         self.network.train()
         self.heads.train()
         train_loss = torch.zeros((), device=self.device)
         steps = 0
         for _ in range(cfg.epochs):
-            shuffled = train[rng.permutation(len(train))]
+            epoch = rows_of(train[rng.permutation(len(train))])
             epoch_loss = torch.zeros((), device=self.device)
             epoch_steps = 0
-            # A last batch of one cannot be contrasted; drop incomplete batches smaller than 2.
-            for start in range(0, len(shuffled) - 1, cfg.batch_size):
-                rows = shuffled[start : start + cfg.batch_size]
-                if len(rows) < 2:
-                    break
-                pred, target = spr_forward(self.network, self.heads, *tensors(rows))
+            # A batch of one cannot be contrasted: a trailing batch smaller than 2 is dropped.
+            for start in range(0, len(train) - 1, cfg.batch_size):
+                batch = tuple(x[start : start + cfg.batch_size] for x in epoch)
+                pred, target = spr_forward(self.network, self.heads, *batch)
                 loss = self._loss(pred, target)
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
@@ -112,8 +115,7 @@ class REEDHook(LoopHook):
             "reed/steps": float(steps),
         }
         if len(holdout) >= 2:
-            rows = holdout[:HOLDOUT_EVAL_LIMIT]
-            obs, actions, next_obs = tensors(rows)
+            obs, actions, next_obs = rows_of(holdout[:HOLDOUT_EVAL_LIMIT])
             self.network.eval()
             self.heads.eval()
             with torch.no_grad():
