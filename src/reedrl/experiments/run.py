@@ -169,7 +169,7 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
             logger.scalars({"train/episode_return": data["episode_return"]}, s.step)
         elif event == "session":
             logger.scalars(data, s.step)
-            logger.row("sessions.csv", {"step": s.step, "session": s.sessions, **data})
+            logger.row("sessions.csv", {"step": s.step, "session": s.sessions - 1, **data})  # 0-based, as the preference log
         elif event == "eval":
             returns, successes = data["returns"], data["successes"]
             row = {
