@@ -34,7 +34,8 @@ class SPRHeads(nn.Module):
         generator: every parameter is drawn from it (nn.Linear's default distribution); the
             heads live on its device (move them with ``.to``).
 
-    The image variants of h_pro/h_pre (BatchNorm/MLP/LayerNorm stacks) are not built here.
+    The image variants of h_pro/h_pre (BatchNorm/MLP/LayerNorm stacks) are
+    :class:`ImageSPRHeads`.
     """
 
     def __init__(
@@ -88,9 +89,110 @@ class SPRHeads(nn.Module):
         return self.projector(state_embed)
 
 
+class MemberBatchNorm(nn.Module):
+    """BatchNorm1d over the batch for each member and feature: ``(E, N, D) -> (E, N, D)``.
+
+    One ``BatchNorm1d(E * D)`` on ``(N, E * D)``: the same statistics as E separate layers."""
+
+    def __init__(self, num_members: int, features: int) -> None:
+        super().__init__()
+        self.num_members, self.features = num_members, features
+        self.norm = nn.BatchNorm1d(num_members * features)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        num, rows, features = x.shape
+        flat = x.transpose(0, 1).reshape(rows, num * features)
+        return self.norm(flat).reshape(rows, num, features).transpose(0, 1)
+
+
+class MemberLayerNorm(nn.Module):
+    """LayerNorm over the features with a per-member affine: ``(E, N, D) -> (E, N, D)``."""
+
+    def __init__(self, num_members: int, features: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(num_members, 1, features))
+        self.bias = nn.Parameter(torch.zeros(num_members, 1, features))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.nn.functional.layer_norm(x, x.shape[-1:]) * self.weight + self.bias
+
+
+class ImageSPRHeads(nn.Module):
+    """theta for image observations, per the listing's ``image_observations`` branch:
+
+    - g_d: Linear(hidden, state_embed) (as for states);
+    - h_pro: BatchNorm1d(state_embed), ReLU, Linear(state_embed, comparison_hidden), ReLU,
+      Linear(comparison_hidden, comparison_units), LayerNorm(comparison_units);
+    - h_pre (distillation only): ReLU, Linear(comparison_units, comparison_hidden), ReLU,
+      Linear(comparison_hidden, comparison_units), LayerNorm(comparison_units).
+
+    ``comparison_units`` is 128 for images (paper Table 6). The listing's
+    ``consistency_comparison_hidden_size`` has no value in the paper: the default 256 (the
+    trunk width) is our assumption. Same ``predict``/``project`` interface as :class:`SPRHeads`.
+    """
+
+    def __init__(
+        self,
+        num_members: int,
+        hidden_units: int,
+        state_embed_size: int,
+        prediction_head: bool,
+        generator: torch.Generator,
+        comparison_units: int = 128,
+        comparison_hidden: int = 256,
+    ) -> None:
+        super().__init__()
+        if not isinstance(generator, torch.Generator):
+            raise TypeError(f"ImageSPRHeads needs an explicit torch.Generator, got {type(generator).__name__}")
+        self.num_members = num_members
+        with torch.device("meta"):
+            self.next_state_predictor = EnsembleLinear(num_members, hidden_units, state_embed_size)
+            self.projector = nn.Sequential(
+                MemberBatchNorm(num_members, state_embed_size),
+                nn.ReLU(),
+                EnsembleLinear(num_members, state_embed_size, comparison_hidden),
+                nn.ReLU(),
+                EnsembleLinear(num_members, comparison_hidden, comparison_units),
+                MemberLayerNorm(num_members, comparison_units),
+            )
+            self.predictor: nn.Module | None = (
+                nn.Sequential(
+                    nn.ReLU(),
+                    EnsembleLinear(num_members, comparison_units, comparison_hidden),
+                    nn.ReLU(),
+                    EnsembleLinear(num_members, comparison_hidden, comparison_units),
+                    MemberLayerNorm(num_members, comparison_units),
+                )
+                if prediction_head
+                else None
+            )
+        self.to_empty(device=generator.device)
+        self.reset_parameters(generator)
+
+    def reset_parameters(self, generator: torch.Generator) -> None:
+        for module in self.modules():
+            if isinstance(module, EnsembleLinear):
+                reset_ensemble_linear_(module, generator)
+            elif isinstance(module, MemberLayerNorm):
+                nn.init.ones_(module.weight)
+                nn.init.zeros_(module.bias)
+            elif isinstance(module, MemberBatchNorm):
+                module.norm.reset_parameters()
+                module.norm.reset_running_stats()
+
+    def predict(self, state_action: torch.Tensor) -> torch.Tensor:
+        """y_hat: z_sa ``(E, N, hidden)`` -> ``(E, N, comparison_units)``."""
+        pred = self.projector(self.next_state_predictor(state_action))
+        return self.predictor(pred) if self.predictor is not None else pred
+
+    def project(self, state_embed: torch.Tensor) -> torch.Tensor:
+        """h_pro: z_s ``(E, N, state_embed)`` -> ``(E, N, comparison_units)``."""
+        return self.projector(state_embed)
+
+
 def spr_forward(
     network: SAFRewardNetwork,
-    heads: SPRHeads,
+    heads: SPRHeads | ImageSPRHeads,
     obs: torch.Tensor,
     actions: torch.Tensor,
     next_obs: torch.Tensor,
