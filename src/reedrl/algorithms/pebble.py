@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -317,7 +317,3 @@ class PebbleLoop:
             returns.append(total)
             successes.append(success)
         return np.asarray(returns), np.asarray(successes)
-
-
-def state_to_dict(state: LoopState) -> dict[str, Any]:
-    return asdict(state)
