@@ -5,7 +5,7 @@ import torch
 from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.errors import ConfigError, UnknownNameError
 from reedrl.rewards import REWARD_NETWORKS, RewardEnsemble, RewardModelConfig, make_reward_network
-from reedrl.rewards.ensemble import row_shards, sharded_mlp_forward
+from reedrl.rewards.ensemble import row_shards, sharded_forward
 
 OBS, ACT = 5, 2
 
@@ -172,7 +172,7 @@ def test_row_sharded_forward_matches_plain_forward_and_gradients() -> None:
     plain.sum().backward()
     plain_grads = [p.grad.clone() for p in mlp.parameters()]
     mlp.zero_grad()
-    sharded = sharded_mlp_forward(mlp, x, shards=4)
+    sharded = sharded_forward(mlp.layers, x, shards=4)
     sharded.sum().backward()
     torch.testing.assert_close(sharded, plain, rtol=1e-5, atol=1e-6)
     for a, b in zip(plain_grads, (p.grad for p in mlp.parameters()), strict=True):

@@ -5,7 +5,8 @@ import torch
 from reedrl.errors import ConfigError
 from reedrl.nn import EnsembleLinear
 from reedrl.rewards import REWARD_NETWORKS, RewardEnsemble, RewardModelConfig, make_reward_network
-from reedrl.rewards.saf import SAFRewardNetwork, _sharded_forward
+from reedrl.rewards.ensemble import sharded_forward
+from reedrl.rewards.saf import SAFRewardNetwork
 
 OBS, ACT = 5, 2
 
@@ -79,7 +80,7 @@ def test_sharded_trunk_equals_plain() -> None:
     network = _network()
     obs, actions = _inputs(2, n=8)
     fused = torch.cat([network.encode_state(obs), network.encode_action(actions)], -1)
-    torch.testing.assert_close(_sharded_forward(network.trunk, fused, 4), network.trunk(fused))
+    torch.testing.assert_close(sharded_forward(network.trunk, fused, 4), network.trunk(fused))
 
 
 def test_parameter_groups_partition_the_network() -> None:

@@ -189,7 +189,7 @@ class BaseRewardNetwork(nn.Module):
         """obs ``(E, N, obs_dim)``, actions ``(E, N, act_dim)`` -> rewards ``(E, N)`` in (-1, 1)."""
         x = torch.cat([obs, actions], dim=-1)
         shards = row_shards(self.num_members, x.shape[1], x.device)
-        return sharded_mlp_forward(self.mlp, x, shards).squeeze(-1)
+        return sharded_forward(self.mlp.layers, x, shards).squeeze(-1)
 
     def reset_parameters(self, generator: torch.Generator) -> None:
         for module in self.modules():
@@ -213,18 +213,19 @@ def row_shards(num_members: int, rows: int, device: torch.device) -> int:
     return shards
 
 
-def sharded_mlp_forward(mlp: EnsembleMLP, x: torch.Tensor, shards: int) -> torch.Tensor:
-    """``mlp(x)`` for x ``(E, N, in)`` computed as ``E * shards`` members of ``N / shards`` rows.
+def sharded_forward(layers: nn.Sequential, x: torch.Tensor, shards: int) -> torch.Tensor:
+    """``layers(x)`` (EnsembleLinear and element-wise layers) for x ``(E, N, in)`` computed as
+    ``E * shards`` members of ``N / shards`` rows.
 
     Member e's rows become virtual members ``e * shards ... e * shards + shards - 1``, each
     with (a repeated copy of) member e's weights; autograd sums the copies' gradients back.
     Same result as ``mlp(x)`` up to float rounding.
     """
     if shards == 1:
-        return mlp(x)
+        return layers(x)
     num, rows, width = x.shape
     h = x.reshape(num * shards, rows // shards, width)
-    for layer in mlp.layers:
+    for layer in layers:
         if isinstance(layer, EnsembleLinear):
             weight = layer.weight.repeat_interleave(shards, dim=0)
             bias = layer.bias.repeat_interleave(shards, dim=0)

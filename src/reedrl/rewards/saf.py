@@ -22,7 +22,12 @@ import torch
 from torch import nn
 
 from reedrl.nn import EnsembleLinear
-from reedrl.rewards.ensemble import RewardModelConfig, reset_ensemble_linear_, row_shards
+from reedrl.rewards.ensemble import (
+    RewardModelConfig,
+    reset_ensemble_linear_,
+    row_shards,
+    sharded_forward,
+)
 
 
 class SAFRewardNetwork(nn.Module):
@@ -90,7 +95,7 @@ class SAFRewardNetwork(nn.Module):
         # The trunk holds nearly all the FLOPs (hidden x hidden layers): split it over the CPU
         # threads like the base network does (see ``row_shards``).
         shards = row_shards(self.num_members, fused.shape[1], fused.device)
-        return _sharded_forward(self.trunk, fused, shards)
+        return sharded_forward(self.trunk, fused, shards)
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Rewards ``(E, N)`` in (-1, 1): tanh(head(z_sa)) (listing ``saf_forward``, tanh final)."""
@@ -125,23 +130,3 @@ class SAFRewardNetwork(nn.Module):
                 raise NotImplementedError(
                     f"SAFRewardNetwork.reset_parameters: no seeded init for {type(module).__name__}"
                 )
-
-
-def _sharded_forward(layers: nn.Sequential, x: torch.Tensor, shards: int) -> torch.Tensor:
-    """``layers(x)`` for x ``(E, N, in)`` as ``E * shards`` virtual members of ``N / shards`` rows.
-
-    Same construction as :func:`reedrl.rewards.ensemble.sharded_mlp_forward`, for a
-    Sequential of EnsembleLinear and element-wise layers; equal to ``layers(x)`` up to rounding.
-    """
-    if shards == 1:
-        return layers(x)
-    num, rows, width = x.shape
-    h = x.reshape(num * shards, rows // shards, width)
-    for layer in layers:
-        if isinstance(layer, EnsembleLinear):
-            weight = layer.weight.repeat_interleave(shards, dim=0)
-            bias = layer.bias.repeat_interleave(shards, dim=0)
-            h = torch.baddbmm(bias, h, weight)
-        else:
-            h = layer(h)
-    return h.reshape(num, rows, -1)
