@@ -55,6 +55,12 @@ class RunConfig:
     aux: str = "none"
     """Auxiliary task of the reward model: none, reed-distillation, reed-contrastive."""
     reed: REEDConfig = field(default_factory=REEDConfig)
+    reward_from: str | None = None
+    """Reward reuse (paper App. H.2): a finished run directory whose final learned reward is
+    frozen and trains this run's SAC from scratch (needs ``algo=sac``). None: ground truth."""
+    label: str = ""
+    """Method name in reports (sweeps set it from their ``methods``); empty: derived from
+    ``algo``, ``aux``, ``reward.network`` and ``reward_from``."""
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -65,6 +71,8 @@ class RunConfig:
             raise ConfigError(f"aux={self.aux} needs --algo pebble (it trains the learned reward), got algo={self.algo}")
         if self.aux.startswith("reed-") and self.reward.network != "saf":
             raise ConfigError(f"aux={self.aux} needs reward.network=saf (REED shares the SAF encoders), got {self.reward.network!r}")
+        if self.reward_from is not None and self.algo != "sac":
+            raise ConfigError(f"reward_from needs algo=sac (SAC trains on the frozen reward), got algo={self.algo}")
         for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
