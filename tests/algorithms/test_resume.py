@@ -63,6 +63,7 @@ def test_sigkill_then_resume_matches_the_uninterrupted_run(tmp_path, tiny_args, 
     for key in ("steps", "episodes", "feedback_used", "feedback_labelled", "final_eval_return", "reward_accuracy"):
         assert got_summary[key] == ref_summary[key], key
     assert eval_rows(victim) == eval_rows(out / "ref")
+    assert (victim / "reward_probe.csv").read_text() == (out / "ref" / "reward_probe.csv").read_text()
     ref_count, ref_arrays = labels(out / "ref")
     got_count, got_arrays = labels(victim)
     assert got_count == ref_count >= queries_before  # labels given before the kill were kept, none stored twice

@@ -28,6 +28,8 @@ def read_csv(path):
         (["train", "walker-walk", "--aux", "reed-contrastive", "--algo", "sac"], "algo pebble"),
         (["train", "walker-walk", "--aux", "reed-contrastive", "--reward-net", "base"], "reward.network=saf"),
         (["train", "walker-walk", "--set", "reed.temperature=0"], "reed.temperature"),
+        (["train", "walker-walk", "--algo", "sac", "--reward-from", "/nonexistent/run"], "not a reedrl run directory"),
+        (["train", "walker-walk", "--reward-from", "/nonexistent/run"], "reward_from needs algo=sac"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle):

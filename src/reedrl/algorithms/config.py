@@ -37,6 +37,9 @@ class PebbleConfig:
     """Segments are drawn from this many most recent episodes (B-Pref keeps the last 100)."""
     reference_episodes: int = 10
     """The teacher's adaptive thresholds use the mean return of this many last episodes (B-Pref)."""
+    reward_probe_size: int = 512
+    """Transitions in the reward-stability probe (ours; paper App. H.1 measures the whole
+    buffer, a fixed uniform sample of it estimates the same variance). 0 disables it."""
     relabel_chunk: int = 65_536
     """Transitions per chunk when relabelling the buffer with r_hat."""
 
@@ -44,7 +47,7 @@ class PebbleConfig:
         for name in ("feedback", "queries_per_session", "session_every", "segment_length", "candidate_multiplier"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"pebble.{name} must be positive, got {getattr(self, name)}")
-        for name in ("num_seed_steps", "num_unsup_steps", "reset_updates"):
+        for name in ("num_seed_steps", "num_unsup_steps", "reset_updates", "reward_probe_size"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"pebble.{name} must be >= 0, got {getattr(self, name)}")
         if self.feedback < self.queries_per_session:

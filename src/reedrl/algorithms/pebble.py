@@ -77,6 +77,8 @@ class LoopComponents:
     sampler: QuerySampler | None = None
     preferences: PreferenceDataset | None = None
     hooks: list[LoopHook] = field(default_factory=list)
+    frozen_reward: RewardEnsemble | None = None
+    """Reward reuse (``algo=sac`` with ``reward_from``): SAC trains on this frozen r_hat."""
 
     @property
     def learns_reward(self) -> bool:
@@ -146,7 +148,9 @@ class PebbleLoop:
 
             # ---------------------------------------------------- step the environment
             next_obs, true_reward, terminated, truncated, info = p.env.step(action)
-            if not p.learns_reward:
+            if p.frozen_reward is not None:
+                reward = float(p.frozen_reward.predict(obs[None], action[None])[0])
+            elif not p.learns_reward:
                 reward = float(true_reward)
             elif p.reward_model is not None and s.sessions > 0:
                 reward = float(p.reward_model.predict(obs[None], action[None])[0])

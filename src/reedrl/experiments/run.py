@@ -12,12 +12,19 @@ import torch
 
 from reedrl.agents import SACAgent, StateEntropyReward
 from reedrl.algorithms.pebble import LoopComponents, LoopState, PebbleLoop
+from reedrl.algorithms.probe import PROBE_FILE, RewardProbe
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
 from reedrl.errors import RunDirectoryError
 from reedrl.experiments.config import RunConfig
 from reedrl.experiments.logger import RunLogger
+from reedrl.experiments.reward_reuse import (
+    check_reward_source,
+    load_frozen_reward,
+    save_reward_model,
+    write_reward_source,
+)
 from reedrl.experiments.rundir import RunDirectory
 from reedrl.queries import make_sampler
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble
@@ -25,7 +32,7 @@ from reedrl.teachers import make_teacher
 from reedrl.utils.device import resolve_device
 from reedrl.utils.rng import derive_seed, numpy_generator, torch_generator
 
-RNG_STREAMS = ("actions", "replay", "segments", "sampler", "hooks")
+RNG_STREAMS = ("actions", "replay", "segments", "sampler", "hooks", "probe")
 UPDATE_LOG_EVERY = 1000
 
 
@@ -51,6 +58,8 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
         device=device,
         rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
     )
+    if config.reward_from is not None:
+        parts.frozen_reward = load_frozen_reward(config, device)
     if config.algo == "pebble":
         pebble = config.pebble
         parts.entropy = StateEntropyReward(k=5, device=device)
@@ -72,6 +81,8 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
             parts.hooks.append(
                 REEDHook(config.reed, config.reed_objective, parts.reward_model, torch_generator(config.seed, "reed", device=device))
             )
+        if pebble.reward_probe_size > 0:
+            parts.hooks.append(RewardProbe(pebble.reward_probe_size, parts.rngs["probe"]))
         if resume and run_dir.preferences_path.exists():
             parts.preferences = PreferenceDataset.open(run_dir.preferences_path)
         else:
@@ -151,10 +162,11 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
                 state = _restore(parts, saved)
             except (OSError, KeyError, RuntimeError, ValueError, EOFError) as exc:
                 raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({exc})") from None
-        for filename in ("eval.csv", "episodes.csv", "sessions.csv"):
+        for filename in ("eval.csv", "episodes.csv", "sessions.csv", PROBE_FILE):
             run_dir.truncate_csv(filename, state.step)
 
     logger = RunLogger(run_dir.path, purge_step=state.step if resume else None)
+    probe = next((h for h in parts.hooks if isinstance(h, RewardProbe)), None)
     bar = _Progress(config, state.step, progress)
     wall_start = time.perf_counter()
 
@@ -170,6 +182,8 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
         elif event == "session":
             logger.scalars(data, s.step)
             logger.row("sessions.csv", {"step": s.step, "session": s.sessions - 1, **data})  # 0-based, as the preference log
+            if probe is not None and probe.latest is not None:
+                logger.row(PROBE_FILE, probe.row(s.step, s.sessions - 1))
         elif event == "eval":
             returns, successes = data["returns"], data["successes"]
             row = {
@@ -194,6 +208,8 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
     finally:
         bar.close()
         logger.close()
+    if parts.reward_model is not None:
+        save_reward_model(run_dir.path, parts.reward_model)
     summary = {
         "task": config.task,
         "algo": config.algo,
@@ -214,18 +230,24 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
 
 
 def default_run_name(config: RunConfig) -> str:
-    """Short, stable run name: ``walker-walk-pebble-s0``."""
+    """Short, stable run name: ``walker-walk-pebble-s0`` (``walker-walk-sac-reuse-s0`` for reward reuse)."""
     task = config.task.split("/", 1)[1]
-    return f"{task}-{config.algo}-s{config.seed}"
+    algo = f"{config.algo}-reuse" if config.reward_from is not None else config.algo
+    return f"{task}-{algo}-s{config.seed}"
 
 
 def new_run(config: RunConfig, out: Path, name: str | None = None) -> RunDirectory:
-    return RunDirectory.create(Path(out) / (name or default_run_name(config)), config)
+    run_dir = RunDirectory.create(Path(out) / (name or default_run_name(config)), config)
+    if config.reward_from is not None:
+        write_reward_source(run_dir.path, config)
+    return run_dir
 
 
 def check_components(config: RunConfig) -> None:
     """Fail (before anything is written) on names or values the components would reject."""
     resolve_device(config.device)
+    if config.reward_from is not None:
+        check_reward_source(config)
     if config.algo == "pebble":
         pebble = config.pebble
         episode_length = make_env(config.task, seed=0, episode_length=config.episode_length).episode_length

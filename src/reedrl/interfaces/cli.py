@@ -31,6 +31,7 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--teacher", help="synthetic teacher: oracle, mistake, noisy, skip, myopic, equal")
     train.add_argument("--sampler", help="query sampler: uniform, disagreement, entropy, kcenter, ...")
     train.add_argument("--feedback", type=int, help="total query budget (M follows the paper's table)")
+    train.add_argument("--reward-from", metavar="RUN_DIR", help="reward reuse: train SAC (--algo sac) on the frozen learned reward of a finished run")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--steps", type=int, help="environment steps")
     train.add_argument("--device", default=None, help="auto (default: CUDA when present), cpu, cuda[:N]")
@@ -71,7 +72,7 @@ def _train(args: argparse.Namespace) -> int:
         raise ReedrlError("train needs a TASK (see `reedrl tasks`) or --resume RUN_DIR")
     overrides: dict[str, Any] = {}
     for flag, key in (("reward_net", "reward.network"), ("teacher", "pebble.teacher"), ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"),
-                      ("steps", "steps"), ("device", "device")):
+                      ("steps", "steps"), ("device", "device"), ("reward_from", "reward_from")):
         if getattr(args, flag) is not None:
             overrides[key] = getattr(args, flag)
     overrides["seed"] = args.seed

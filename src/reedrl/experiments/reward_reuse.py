@@ -1,0 +1,77 @@
+"""Reward reuse (paper App. H.2): freeze a run's learned reward and train SAC from scratch on it.
+
+A finished PEBBLE run writes its final reward model to ``RUN/reward_model.pt``; a run with
+``algo=sac`` and ``reward_from=RUN`` loads it with every parameter frozen and relabels each
+new transition with it, instead of the environment's reward. ``RUN/reward_source.json`` in the
+reusing run records where the reward came from (the source run's config).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from reedrl.errors import RunDirectoryError
+from reedrl.experiments.config import RunConfig
+from reedrl.rewards import RewardEnsemble
+
+REWARD_MODEL_FILE = "reward_model.pt"
+REWARD_SOURCE_FILE = "reward_source.json"
+
+
+def save_reward_model(run_path: Path, model: RewardEnsemble) -> Path:
+    """Write the final reward model of a run atomically."""
+    path = Path(run_path) / REWARD_MODEL_FILE
+    tmp = path.with_name(f".{path.name}.tmp")
+    payload = {"obs_dim": model.obs_dim, "act_dim": model.act_dim, "state_dict": model.state_dict()}
+    torch.save(payload, tmp)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def source_config(source: Path) -> dict[str, Any]:
+    """The ``config.json`` of a run whose reward can be reused; clear errors otherwise."""
+    source = Path(source)
+    config_path = source / "config.json"
+    if not config_path.is_file():
+        raise RunDirectoryError(f"reward_from={source}: not a reedrl run directory (no config.json)")
+    meta = json.loads(config_path.read_text())
+    if meta.get("config", {}).get("algo") != "pebble":
+        raise RunDirectoryError(f"reward_from={source}: the run did not learn a reward (algo={meta.get('config', {}).get('algo')})")
+    if not (source / REWARD_MODEL_FILE).is_file():
+        raise RunDirectoryError(f"reward_from={source}: no {REWARD_MODEL_FILE}; the run has not finished")
+    return meta
+
+
+def check_reward_source(config: RunConfig) -> dict[str, Any]:
+    """Validate ``config.reward_from`` against ``config`` (same task) and return the source meta."""
+    assert config.reward_from is not None
+    meta = source_config(Path(config.reward_from))
+    task = meta["config"]["task"]
+    if task != config.task:
+        raise RunDirectoryError(f"reward_from={config.reward_from} learned a reward for {task}, not for {config.task}")
+    return meta
+
+
+def load_frozen_reward(config: RunConfig, device: torch.device) -> RewardEnsemble:
+    """The source run's final reward model on ``device``, in eval mode, with no trainable parameter."""
+    meta = check_reward_source(config)
+    source = RunConfig.from_dict(meta["config"])
+    payload = torch.load(Path(config.reward_from) / REWARD_MODEL_FILE, map_location=device, weights_only=False)
+    model = RewardEnsemble(
+        payload["obs_dim"], payload["act_dim"], source.reward, device=device, generator=torch.Generator(device=device)
+    )
+    model.load_state_dict(payload["state_dict"])
+    model.requires_grad_(False)
+    return model.eval()
+
+
+def write_reward_source(run_path: Path, config: RunConfig) -> None:
+    meta = check_reward_source(config)
+    (Path(run_path) / REWARD_SOURCE_FILE).write_text(json.dumps({"path": str(Path(config.reward_from).resolve()), **meta}, indent=2))
