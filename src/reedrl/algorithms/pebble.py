@@ -214,8 +214,10 @@ class PebbleLoop:
         assert p.reward_model is not None and p.reward_trainer is not None
         assert p.teacher is not None and p.preferences is not None and p.sampler is not None
         metrics: dict[str, float] = {}
+        started = time.perf_counter()
         for hook in p.hooks:
             metrics.update(hook.before_reward_update(self._context()))
+        selecting = time.perf_counter()
 
         returns = p.buffer.recent_episode_returns(pebble.reference_episodes)
         if len(returns):
@@ -229,6 +231,7 @@ class PebbleLoop:
         )
         queries = candidates.subset(index)
         labels = self._label(queries)
+        training = time.perf_counter()
 
         s.feedback_used += num_queries
         s.feedback_labelled += int(np.count_nonzero(~np.isnan(labels)))
@@ -239,11 +242,19 @@ class PebbleLoop:
         for hook in p.hooks:
             metrics.update(hook.after_reward_update(self._context()))
 
+        relabelling = time.perf_counter()
         relabel = next((fn for h in p.hooks if (fn := h.relabel_fn(self._context())) is not None), None)
         p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk)
         s.sessions += 1
+        done = time.perf_counter()
         metrics.update(
             {
+                # where a session's time goes (hooks = REED's SPR epochs; labelling includes the teacher)
+                "time/session_s": done - started,
+                "time/hooks_before_s": selecting - started,
+                "time/select_and_label_s": training - selecting,
+                "time/reward_train_s": relabelling - training,
+                "time/relabel_s": done - relabelling,
                 "feedback/used": s.feedback_used,
                 "feedback/labelled": s.feedback_labelled,
                 "feedback/session_skipped": float(np.isnan(labels).sum()),
