@@ -1,0 +1,35 @@
+# cpu-mini: a scaled-down version of the paper's walker-walk protocol that completes on a
+# 2-core CPU in about four hours (resumable: re-running the sweep skips finished runs and
+# resumes interrupted ones). Every reduction from the paper is stated beside its value;
+# everything not listed is the paper preset (src/reedrl/experiments/presets.py).
+#
+#   reedrl sweep benchmarks/protocols/cpu-mini.yaml            # ~4 h on 2 cores
+#   reedrl report runs/cpu-mini --out benchmarks/results/cpu-mini
+name: cpu-mini
+out: runs/cpu-mini
+profile: paper
+base:
+  steps: 50000                  # paper 500k (T3); SB3-size SAC reaches ~450-500 ground truth by 40k
+  eval_every: 5000              # B-Pref 10k: twice as many points on the shorter curve
+  eval_episodes: 5              # B-Pref 10
+  checkpoint_every: 5000
+  threads: 1                    # one core per run, two runs at once
+  sac.hidden_units: 256         # paper 1024 (T6): 2 x 1024 runs at ~6 updates/s on this CPU
+  sac.batch_size: 256           # paper 512 (T3)
+  pebble.num_unsup_steps: 4000  # paper 9000 (Sec. 5), scaled with the run length
+  pebble.session_every: 4000    # paper K = 20k (T4): 10 sessions by step 41k instead of 189k
+  reed.epochs: 5                # paper T5 walker: 20 epochs of SGD at batch 12 (~27 s per 100k-transition epoch here)
+  reed.batch_size: 128          # paper T5 walker: 12
+  reed.optimizer: adam          # paper T5 walker: SGD
+  reed.lr: 0.0001               # paper T5 walker: 1e-3 (SGD); 1e-4 is T5's Adam rate (quadruped, button press)
+methods:
+  sac: {algo: sac}                                          # ground-truth reference
+  pebble: {algo: pebble}
+  reed-distillation: {algo: pebble, aux: reed-distillation}
+  reed-contrastive: {algo: pebble, aux: reed-contrastive}
+grid:
+  task: [walker-walk]
+  method: [sac, pebble, reed-distillation, reed-contrastive]
+  feedback: [50]                # M = 5 per session (T4); 200 (M = 20) if the budget allows
+  teacher: [oracle]
+  seed: [0, 1, 2, 3, 4]
