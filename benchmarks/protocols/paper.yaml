@@ -1,0 +1,34 @@
+# The paper's protocol at full scale (for GPUs and clusters): Table 1's grid (state
+# observations, oracle labeller, disagreement sampling, 10 seeds) and the labeller comparison
+# (Fig. 4: quadruped-walk, oracle/mistake/noisy/equal, 50/500/1000 queries). Every setting is
+# the paper preset (src/reedrl/experiments/presets.py cites each value). The paper's own
+# numbers for Table 1 are in paper-table1.csv beside this file.
+#
+#   reedrl sweep benchmarks/protocols/paper.yaml --backend ray --address auto
+#   reedrl report runs/paper
+#
+# SURF, RUNE and MRN (Table 1's other columns) are not implemented yet.
+name: paper
+out: runs/paper
+profile: paper
+methods:
+  sac: {algo: sac}                                          # ground-truth reference (normalisation)
+  pebble: {algo: pebble}
+  reed-distillation: {algo: pebble, aux: reed-distillation}
+  reed-contrastive: {algo: pebble, aux: reed-contrastive}
+grid:
+  - task: [walker-walk, quadruped-walk, cheetah-run]        # Table 1, DMC rows
+    method: [sac, pebble, reed-distillation, reed-contrastive]
+    feedback: [500, 50]
+    teacher: [oracle]
+    seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+  - task: [button-press, sweep-into]                        # Table 1, MetaWorld rows
+    method: [sac, pebble, reed-distillation, reed-contrastive]
+    feedback: [10000, 2500]
+    teacher: [oracle]
+    seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+  - task: [quadruped-walk]                                  # Fig. 4, labeller comparison
+    method: [sac, pebble, reed-distillation, reed-contrastive]
+    feedback: [1000, 500, 50]
+    teacher: [oracle, mistake, noisy, equal]
+    seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
