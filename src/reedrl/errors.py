@@ -28,6 +28,10 @@ class RunDirectoryError(ReedrlError):
     """A run directory that cannot be resumed (missing, corrupt or foreign)."""
 
 
+class ReportError(ReedrlError):
+    """Runs that cannot be reported as asked (``reedrl report --strict``: a missing reference)."""
+
+
 def lookup(registry: dict, kind: str, name: str):
     """Return ``registry[name]`` or raise :class:`UnknownNameError` listing the valid names."""
     try:

@@ -1,4 +1,4 @@
-"""``reedrl`` command line: ``train``, ``train --resume``, ``tasks``.
+"""``reedrl`` command line: ``train``, ``train --resume``, ``tasks``, ``preferences``, ``report``.
 
 Bad input (unknown names, impossible configs, unusable run directories) prints one line
 ``reedrl: error: ...`` and exits with code 2 without writing anything.
@@ -48,6 +48,13 @@ def _parser() -> argparse.ArgumentParser:
     prefs = sub.add_parser("preferences", help="summarise (and export) a run's preference labels")
     prefs.add_argument("run_dir", help="a run directory")
     prefs.add_argument("--export", metavar="FILE.npz", help="write every query and label to one .npz file")
+
+    report = sub.add_parser("report", help="tables and figures (normalised returns, curves, stability, reuse) of runs")
+    report.add_argument("runs_dir", help="folder searched (recursively) for run directories")
+    report.add_argument("--out", help="output folder (default: RUNS_DIR/report)")
+    report.add_argument("--teacher", help="teacher of the main table and curves (default: oracle, else the most common)")
+    report.add_argument("--strict", action="store_true", help="a missing SAC reference (or unalignable run) is an error")
+    report.add_argument("--include-unfinished", action="store_true", help="also report runs without summary.json")
     return parser
 
 
@@ -133,6 +140,18 @@ def _preferences(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report_runs(args: argparse.Namespace) -> int:
+    from reedrl.experiments.report import build_report, write_report
+
+    report = build_report(Path(args.runs_dir), teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished)
+    out = Path(args.out) if args.out else Path(args.runs_dir) / "report"
+    write_report(report, out)
+    print(f"{len(report.runs)} runs reported: {out / 'report.md'}")
+    for note in report.notes:
+        print(f"note: {note}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -140,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
             return _train(args)
         if args.command == "preferences":
             return _preferences(args)
+        if args.command == "report":
+            return _report_runs(args)
         return _tasks()
     except (ReedrlError, RunDirectoryError) as exc:
         print(f"reedrl: error: {exc}", file=sys.stderr)

@@ -1,0 +1,939 @@
+"""``reedrl report RUNS_DIR``: find finished runs, group them and build the paper's tables.
+
+Everything here is pure (files in, tables out) so it can be tested on synthetic run
+directories; the matplotlib figures live in :mod:`reedrl.experiments.report_figures`.
+
+* Discovery: every folder under RUNS_DIR holding a reedrl ``config.json`` is a run. Runs are
+  read from the raw config dict (not :class:`RunConfig`), so runs written by older or newer
+  reedrl versions, whose configs have other fields, still report.
+* Grouping: a *condition* is (task, feedback, teacher); a *method* is the config's ``label`` or
+  a name derived from ``algo``/``aux``/``reward`` (:func:`method_name`); seeds are averaged.
+* Reference: the ground-truth SAC runs (``algo=sac`` without ``reward_from``, recognised by
+  config, never by label) of the same task; their mean eval-return curve over seeds is the
+  denominator of the normalised return (paper Eq. 6, :func:`reedrl.metrics.normalized_return`),
+  computed per seed of the learned-reward method at the evaluation steps both curves have.
+* Reward stability (paper App. H.1): per run, the variance of each probe transition's
+  predicted reward across reward updates (``reward_probe.csv`` rows), averaged over the probe.
+* Reward reuse (paper App. H.2): SAC runs with ``reward_from`` belong to the condition and
+  method of their source run (from ``reward_source.json``) and are compared with it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from functools import reduce
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from reedrl.errors import ConfigError, ReportError, RunDirectoryError, UnknownNameError
+from reedrl.metrics import normalized_return
+
+CONFIG_FILE = "config.json"  # as reedrl.experiments.rundir (not imported: it pulls in torch)
+MARKER_KEY = "reedrl_run"
+EVAL_FILE = "eval.csv"
+SUMMARY_FILE = "summary.json"
+PROBE_FILE = "reward_probe.csv"  # written by reedrl.algorithms.probe
+SOURCE_FILE = "reward_source.json"  # reward-reuse runs: the source run's config.json content
+
+SD_DDOF = 1
+"""Standard deviations over seeds are sample s.d. (ddof=1): the seeds are a sample of runs."""
+
+TEACHER_ORDER = ("oracle", "mistake", "equal", "skip", "myopic", "noisy")
+"""Column order of the paper's labeller tables (App. "State-space Normalized Returns")."""
+
+METHOD_ORDER = (
+    "PEBBLE", "PEBBLE+SAF", "REED (distillation)", "REED (contrastive)",
+    "Image aug. (distillation)", "Image aug. (contrastive)",
+)
+"""Column order of the derived method names (the paper's: base, +SAF, +Distill, +Contrast)."""
+
+_DERIVED_AUX = {
+    "reed-distillation": "REED (distillation)",
+    "reed-contrastive": "REED (contrastive)",
+    "image-aug-distillation": "Image aug. (distillation)",
+    "image-aug-contrastive": "Image aug. (contrastive)",
+}
+PIXELS_SUFFIX = " [pixels]"
+REFERENCE_METHOD = "SAC"
+
+# Config fields allowed to differ between the seeds of one method (anything else is noted).
+_FREE_FIELDS = ("seed", "device", "threads", "label", "reward_from")
+# SAC (reference and reuse) never reads these, so presets may leave different values there.
+_SAC_FREE_PREFIXES = ("pebble.", "reward.", "reed.", "aux")
+
+
+# --------------------------------------------------------------------------- runs
+@dataclass
+class Run:
+    """One run directory as the report sees it. Curves are ``(T,)`` arrays sorted by step."""
+
+    path: Path
+    name: str
+    """The path relative to RUNS_DIR (how notes name the run)."""
+    config: dict[str, Any]
+    task: str
+    seed: int
+    kind: str
+    """``reference`` (SAC on the ground truth), ``learned`` (PEBBLE and friends) or ``reuse``."""
+    method: str
+    feedback: int | None
+    teacher: str | None
+    source_method: str | None
+    """Reuse runs: the method whose frozen reward they train on."""
+    finished: bool
+    steps: np.ndarray
+    returns: np.ndarray
+    success: np.ndarray
+    probe_variance: float | None = None
+    """Reward stability of a learned run (None without a usable ``reward_probe.csv``)."""
+
+    @property
+    def condition(self) -> tuple[str, int | None, str | None]:
+        return (self.task, self.feedback, self.teacher)
+
+    @property
+    def is_metaworld(self) -> bool:
+        return self.task.startswith("metaworld/")
+
+
+class _Skip(Exception):
+    """A run that cannot be used; the message says why (it goes into the report's notes)."""
+
+
+def method_name(config: dict[str, Any], source_config: dict[str, Any] | None = None) -> str:
+    """The method a run belongs to: the config's ``label`` when set, else derived.
+
+    ``sac`` -> "SAC"; ``sac`` with ``reward_from`` -> "SAC (reused <source method>)" (the source
+    run's config is ``source_config``); ``pebble`` -> "PEBBLE", "PEBBLE+SAF" (``reward.network``
+    saf without aux), "REED (distillation|contrastive)", "Image aug. (distillation|contrastive)";
+    a reward model on pixels (``reward.obs``) appends " [pixels]".
+    """
+    label = config.get("label") or ""
+    if label:
+        return str(label)
+    if config.get("algo") == "sac":
+        if config.get("reward_from") is None:
+            return REFERENCE_METHOD
+        source = method_name(source_config) if source_config is not None else "?"
+        return f"SAC (reused {source})"
+    reward = config.get("reward") or {}
+    aux = config.get("aux", "none")
+    if aux in _DERIVED_AUX:
+        name = _DERIVED_AUX[aux]
+    elif aux == "none":
+        name = "PEBBLE+SAF" if reward.get("network", "base") == "saf" else "PEBBLE"
+    else:
+        name = f"PEBBLE+{aux}"
+    if reward.get("obs") == "pixels":
+        name += PIXELS_SUFFIX
+    return name
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise _Skip(f"{path.name} is unreadable ({exc})") from None
+
+
+def _is_run_config(path: Path) -> bool:
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return False
+    return isinstance(meta, dict) and MARKER_KEY in meta and isinstance(meta.get("config"), dict)
+
+
+def find_run_dirs(root: Path) -> list[Path]:
+    """Folders under ``root`` (itself included) with a reedrl ``config.json``, sorted.
+
+    A run's own subfolders (checkpoints, TensorBoard) are not searched.
+    """
+    found = []
+    for folder, subdirs, files in os.walk(root):
+        if CONFIG_FILE in files and _is_run_config(Path(folder) / CONFIG_FILE):
+            found.append(Path(folder))
+            subdirs.clear()
+        subdirs.sort()
+    return sorted(found)
+
+
+def read_eval(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``eval.csv`` -> ``steps (T,)``, ``eval_return (T,)``, ``success_rate (T,)`` sorted by step.
+
+    A step logged twice keeps its last row (the newer evaluation).
+    """
+    rows: dict[int, tuple[float, float]] = {}
+    try:
+        with open(path, newline="") as f:
+            for row in csv.DictReader(f):
+                success = row.get("success_rate", "")
+                rows[int(float(row["step"]))] = (float(row["eval_return"]), float(success) if success not in ("", None) else math.nan)
+    except FileNotFoundError:
+        raise _Skip(f"no {EVAL_FILE}") from None
+    except (OSError, KeyError, ValueError) as exc:
+        raise _Skip(f"{EVAL_FILE} is unreadable ({exc!r})") from None
+    if not rows:
+        raise _Skip(f"no evaluations in {EVAL_FILE}")
+    steps = np.array(sorted(rows), dtype=np.int64)
+    returns = np.array([rows[s][0] for s in steps], dtype=np.float64)
+    success = np.array([rows[s][1] for s in steps], dtype=np.float64)
+    return steps, returns, success
+
+
+def read_probe(path: Path) -> np.ndarray:
+    """``reward_probe.csv`` -> predicted rewards ``(U, P)``: U reward updates x P probe transitions."""
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            return np.zeros((0, 0))
+        columns = [i for i, name in enumerate(header) if name.startswith("r") and name[1:].isdigit()]
+        values = [[float(row[i]) for i in columns] for row in reader if row]
+    return np.array(values, dtype=np.float64).reshape(len(values), len(columns))
+
+
+def probe_variance(predictions: np.ndarray) -> float:
+    """Reward stability of one run (paper App. H.1): the variance of each probe transition's
+    predicted reward across reward updates, averaged over the transitions.
+
+    ``predictions``: ``(U, P)``, U >= 2 reward updates x P >= 1 probe transitions.
+    """
+    predictions = np.asarray(predictions, dtype=np.float64)
+    if predictions.ndim != 2 or predictions.shape[0] < 2 or predictions.shape[1] < 1:
+        raise ConfigError(f"probe_variance needs (updates >= 2, transitions >= 1) predictions, got shape {predictions.shape}")
+    return float(np.var(predictions, axis=0).mean())
+
+
+def load_run(path: Path, root: Path) -> Run:
+    """Read one run directory (raises ``_Skip`` with the reason when it cannot be used)."""
+    meta = _read_json(path / CONFIG_FILE)
+    config = meta["config"]
+    task, algo = config.get("task"), config.get("algo")
+    if not isinstance(task, str) or algo not in ("sac", "pebble"):
+        raise _Skip(f"config.json has no usable task/algo (task={task!r}, algo={algo!r})")
+    pebble = config.get("pebble") or {}
+    source_method = None
+    feedback, teacher = pebble.get("feedback"), pebble.get("teacher")
+    if algo == "sac" and config.get("reward_from") is None:
+        kind, feedback, teacher = "reference", None, None
+        method = method_name(config)
+    elif algo == "sac":
+        kind = "reuse"
+        source_meta = _source_meta(path, config["reward_from"])
+        source = source_meta["config"]
+        source_pebble = source.get("pebble") or {}
+        feedback, teacher = source_pebble.get("feedback"), source_pebble.get("teacher")
+        source_method = method_name(source)
+        method = method_name(config, source)
+    else:
+        kind = "learned"
+        method = method_name(config)
+    steps, returns, success = read_eval(path / EVAL_FILE)
+    run = Run(
+        path=path, name=str(path.relative_to(root)) if path != root else path.name, config=config, task=task,
+        seed=int(config.get("seed", 0)), kind=kind, method=method,
+        feedback=int(feedback) if feedback is not None else None, teacher=teacher, source_method=source_method,
+        finished=(path / SUMMARY_FILE).is_file(), steps=steps, returns=returns, success=success,
+    )
+    return run
+
+
+def _source_meta(path: Path, reward_from: str) -> dict[str, Any]:
+    """The source run's config.json content of a reuse run: its ``reward_source.json`` copy,
+    else the source directory itself when it is still there."""
+    for candidate in (path / SOURCE_FILE, Path(reward_from) / CONFIG_FILE):
+        if candidate.is_file():
+            meta = _read_json(candidate)
+            if isinstance(meta, dict) and isinstance(meta.get("config"), dict):
+                return meta
+    raise _Skip(f"reward-reuse run without {SOURCE_FILE} (and its source {reward_from} is not readable)")
+
+
+def discover_runs(root: Path, include_unfinished: bool = False) -> tuple[list[Run], list[str]]:
+    """All usable runs under ``root`` and notes on those skipped (and why)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise RunDirectoryError(f"cannot report {root}: no such directory")
+    paths = find_run_dirs(root)
+    if not paths:
+        raise RunDirectoryError(f"no reedrl runs under {root} (no folder with a reedrl {CONFIG_FILE})")
+    runs: list[Run] = []
+    skipped: dict[str, list[str]] = defaultdict(list)
+    for path in paths:
+        name = str(path.relative_to(root)) if path != root else path.name
+        try:
+            run = load_run(path, root)
+        except _Skip as reason:
+            skipped[str(reason)].append(name)
+            continue
+        if not run.finished and not include_unfinished:
+            skipped[f"unfinished (no {SUMMARY_FILE}; --include-unfinished reports them)"].append(name)
+            continue
+        runs.append(run)
+    runs, duplicates = _drop_duplicate_seeds(runs)
+    for name, first in duplicates:
+        skipped[f"same method, condition and seed as an earlier run ({first})"].append(name)
+    notes = [f"skipped {len(names)} run(s), {reason}: {', '.join(names)}" for reason, names in skipped.items()]
+    if not runs:
+        raise RunDirectoryError(f"no usable reedrl runs under {root}: " + "; ".join(notes))
+    unfinished = [r.name for r in runs if not r.finished]
+    if unfinished:
+        notes.append(f"included {len(unfinished)} unfinished run(s) (--include-unfinished): {', '.join(unfinished)}")
+    _load_probes(runs, notes)
+    notes.extend(_config_differences(runs))
+    return runs, notes
+
+
+def _drop_duplicate_seeds(runs: list[Run]) -> tuple[list[Run], list[tuple[str, str]]]:
+    """Keep one run per (condition, method, seed): a copy of a run would count twice."""
+    first: dict[tuple, Run] = {}
+    kept, duplicates = [], []
+    for run in runs:
+        key = (run.condition, run.method, run.kind, run.seed)
+        if key in first:
+            duplicates.append((run.name, first[key].name))
+        else:
+            first[key] = run
+            kept.append(run)
+    return kept, duplicates
+
+
+def _load_probes(runs: list[Run], notes: list[str]) -> None:
+    missing, short = [], []
+    for run in runs:
+        if run.kind != "learned":
+            continue
+        path = run.path / PROBE_FILE
+        if not path.is_file():
+            missing.append(run.name)
+            continue
+        try:
+            predictions = read_probe(path)
+        except (OSError, ValueError, IndexError) as exc:
+            notes.append(f"stability: {run.name}/{PROBE_FILE} is unreadable ({exc!r}); run left out of the stability figure")
+            continue
+        if predictions.shape[0] < 2 or predictions.shape[1] < 1:
+            short.append(run.name)
+            continue
+        run.probe_variance = probe_variance(predictions)
+    if missing:
+        notes.append(f"stability: {len(missing)} learned-reward run(s) without {PROBE_FILE} left out: {', '.join(missing)}")
+    if short:
+        notes.append(f"stability: {len(short)} run(s) with fewer than two reward updates in {PROBE_FILE} left out: {', '.join(short)}")
+
+
+def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict) and value:
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = json.dumps(value, sort_keys=True)
+    return flat
+
+
+def _config_differences(runs: list[Run]) -> list[str]:
+    """Notes on the seeds of one method whose configs differ beyond the seed (merged anyway)."""
+    groups: dict[tuple, list[Run]] = defaultdict(list)
+    for run in runs:
+        groups[(run.condition, run.method, run.kind)].append(run)
+    notes = []
+    for (condition, method, kind), members in groups.items():
+        flats = [_flatten(r.config) for r in members]
+        keys = set().union(*flats)
+        differing = sorted(
+            key for key in keys
+            if key not in _FREE_FIELDS
+            and not (kind != "learned" and key.startswith(_SAC_FREE_PREFIXES))
+            and len({flat.get(key) for flat in flats}) > 1
+        )
+        if differing:
+            notes.append(f"{method} on {describe_condition(condition)}: its seeds' configs differ in {', '.join(differing)} (averaged together anyway)")
+    return notes
+
+
+# --------------------------------------------------------------------------- numbers
+@dataclass(frozen=True)
+class Cell:
+    """Mean and s.d. over seeds (``values``, one per seed). ``summary`` cells (the Mean row)
+    show only their mean; a NaN mean is a cell that cannot be computed ("n/a")."""
+
+    mean: float
+    sd: float
+    n: int
+    values: tuple[float, ...] = ()
+    summary: bool = False
+
+    @classmethod
+    def of(cls, values: Sequence[float]) -> Cell:
+        array = np.asarray(values, dtype=np.float64)
+        sd = float(np.std(array, ddof=SD_DDOF)) if array.size > SD_DDOF else math.nan
+        return cls(float(array.mean()), sd, int(array.size), tuple(float(v) for v in array))
+
+    @classmethod
+    def unavailable(cls, n: int) -> Cell:
+        return cls(math.nan, math.nan, n)
+
+    @property
+    def available(self) -> bool:
+        return not math.isnan(self.mean)
+
+    def text(self, number_format: str = ".2f") -> str:
+        if not self.available:
+            return "n/a"
+        mean = format(self.mean, number_format)
+        if self.summary:
+            return mean
+        sd = format(self.sd, number_format) if not math.isnan(self.sd) else "-"
+        return f"{mean} ({sd})"
+
+
+@dataclass(frozen=True)
+class Curve:
+    """Mean and s.d. over ``n`` seeds of a metric at ``steps``: three ``(T,)`` arrays."""
+
+    steps: np.ndarray
+    mean: np.ndarray
+    sd: np.ndarray
+    n: int
+
+
+def mean_curve(runs: Sequence[Run], metric: str = "returns") -> Curve:
+    """Mean (and s.d.) over ``runs`` of ``metric`` (``returns`` or ``success``) at the
+    evaluation steps every run has."""
+    steps = reduce(np.intersect1d, [run.steps for run in runs])
+    values = np.stack([getattr(run, metric)[np.isin(run.steps, steps)] for run in runs])
+    sd = values.std(axis=0, ddof=SD_DDOF) if len(runs) > SD_DDOF else np.zeros(len(steps))
+    return Curve(steps, values.mean(axis=0), sd, len(runs))
+
+
+def describe_condition(condition: tuple[str, int | None, str | None]) -> str:
+    task, feedback, teacher = condition
+    if feedback is None:
+        return task
+    return f"{task}, feedback {format_feedback(feedback)}, {teacher} teacher"
+
+
+def format_feedback(feedback: int | None) -> str:
+    """500 -> "500", 2500 -> "2.5k", 10000 -> "10k" (the paper's spelling)."""
+    if feedback is None:
+        return "-"
+    return f"{feedback / 1000:g}k" if feedback >= 1000 else str(feedback)
+
+
+def missing_reference_note(task: str) -> str:
+    return f"no ground-truth SAC runs for task {task}: normalised returns for {task} cannot be computed"
+
+
+def _ordered(names: Iterable[str], order: Sequence[str]) -> list[str]:
+    def key(name: str) -> tuple:
+        pixels = name.endswith(PIXELS_SUFFIX)
+        base = name.removesuffix(PIXELS_SUFFIX)
+        return (pixels, order.index(base) if base in order else len(order), base)
+
+    return sorted(set(names), key=key)
+
+
+def _task_key(task: str) -> tuple:
+    suite = task.split("/", 1)[0]
+    suites = ("dmc", "metaworld", "toy")
+    return (suites.index(suite) if suite in suites else len(suites), task)
+
+
+def _row_key(condition: tuple) -> tuple:
+    task, feedback = condition[0], condition[1]
+    return (_task_key(task), -(feedback or 0), *condition[2:])
+
+
+# --------------------------------------------------------------------------- tables
+@dataclass
+class Table:
+    """A table in the paper's layout: rows keyed by ``row_fields`` values, one column per
+    ``columns`` entry (named by ``column_field`` in the CSV). ``fixed`` are CSV columns with one
+    value for the whole table (e.g. the teacher of the main table)."""
+
+    title: str
+    row_fields: tuple[str, ...]
+    column_field: str
+    rows: list[tuple] = field(default_factory=list)
+    columns: list[str] = field(default_factory=list)
+    cells: dict[tuple[tuple, str], Cell] = field(default_factory=dict)
+    bold: set[tuple[tuple, str]] = field(default_factory=set)
+    fixed: dict[str, str] = field(default_factory=dict)
+    number_format: str = ".2f"
+    caption: str = ""
+
+    def cell(self, row: tuple, column: str) -> Cell | None:
+        return self.cells.get((row, column))
+
+    def text(self, row: tuple, column: str) -> str:
+        """A cell as printed (no bold): "0.50 (0.10)", "n/a", or "-" for an empty cell."""
+        cell = self.cells.get((row, column))
+        return cell.text(self.number_format) if cell is not None else "-"
+
+    def mark_best(self, row_groups: Iterable[list[tuple[tuple, str]]], highest: bool = True) -> None:
+        """Bold the best available cell of each group; cells equal to it as printed tie.
+        A group with a single value has nothing to compare and gets no bold."""
+        for group in row_groups:
+            cells = [(key, self.cells[key]) for key in group if key in self.cells and self.cells[key].available]
+            if len(cells) < 2:
+                continue
+            best = (max if highest else min)(cell.mean for _, cell in cells)
+            shown = format(best, self.number_format)
+            self.bold.update(key for key, cell in cells if format(cell.mean, self.number_format) == shown)
+
+
+def _learned_scores(runs: list[Run], references: dict[str, Curve], problems: list[str]) -> dict[tuple, Cell]:
+    """Normalised return Cell per (task, feedback, teacher, method) of learned and reuse runs."""
+    groups: dict[tuple, list[Run]] = defaultdict(list)
+    for run in runs:
+        if run.kind != "reference":
+            groups[(*run.condition, run.method)].append(run)
+    scores = {}
+    for key, members in groups.items():
+        reference = references.get(key[0])
+        if reference is None:
+            scores[key] = Cell.unavailable(len(members))
+            continue
+        values = []
+        for run in members:
+            common, run_index, ref_index = np.intersect1d(run.steps, reference.steps, return_indices=True)
+            if common.size == 0:
+                problems.append(
+                    f"{run.name}: no evaluation step in common with the SAC reference of {run.task} "
+                    f"(run steps {_span(run.steps)}, reference steps {_span(reference.steps)}); left out"
+                )
+                continue
+            try:
+                values.append(normalized_return(run.returns[run_index], reference.mean[ref_index]))
+            except ConfigError as exc:
+                problems.append(f"{run.name}: {exc}; left out")
+        scores[key] = Cell.of(values) if values else Cell.unavailable(len(members))
+    return scores
+
+
+def _span(steps: np.ndarray) -> str:
+    return f"{steps[0]}..{steps[-1]}" if steps.size else "none in common between its seeds"
+
+
+def main_table(scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable[str] = ()) -> Table:
+    """Paper Table 1: rows (task, feedback), one column per learned-reward method (but those in
+    ``exclude``: the reuse runs), best in bold, and a Mean row over the rows (for the methods
+    with a value in every row)."""
+    exclude = set(exclude)
+    keys = [k for k in scores if k[2] == teacher and k[3] not in exclude]
+    table = Table(
+        title="Normalised returns", row_fields=("task", "feedback"), column_field="method",
+        fixed={"teacher": teacher or ""},
+        caption=(
+            f"Mean (s.d.) over seeds of the normalised return (paper Eq. 6) with the {teacher} teacher, "
+            "relative to SAC on the ground-truth reward of the same task. The best result of each row is in bold."
+        ),
+    )
+    table.rows = sorted({(k[0], k[1]) for k in keys}, key=_row_key)
+    table.columns = _ordered((k[3] for k in keys), METHOD_ORDER)
+    for k in keys:
+        table.cells[((k[0], k[1]), k[3])] = scores[k]
+    means = {}
+    for column in table.columns:
+        row_cells = [table.cells.get((row, column)) for row in table.rows]
+        if row_cells and all(c is not None and c.available for c in row_cells):
+            means[column] = Cell(float(np.mean([c.mean for c in row_cells])), math.nan, len(row_cells), summary=True)
+    groups = [[(row, column) for column in table.columns] for row in table.rows]
+    if means and len(table.rows) > 1:
+        mean_row = ("Mean", None)
+        table.rows.append(mean_row)
+        for column, cell in means.items():
+            table.cells[(mean_row, column)] = cell
+        groups.append([(mean_row, column) for column in table.columns])
+    table.mark_best(groups)
+    return table
+
+
+def teacher_table(scores: dict[tuple, Cell], teachers: list[str], exclude: Iterable[str] = ()) -> Table:
+    """The paper's labeller comparison (App. "State-space Normalized Returns"): rows (task,
+    feedback, method), one column per teacher and their Mean; the best method of each
+    (task, feedback) block and teacher is in bold. Methods in ``exclude`` are left out."""
+    exclude = set(exclude)
+    keys = [k for k in scores if k[2] is not None and k[3] not in exclude]
+    table = Table(
+        title="Normalised returns per teacher", row_fields=("task", "feedback", "method"), column_field="teacher",
+        caption=(
+            "Mean (s.d.) over seeds of the normalised return per synthetic teacher; Mean is the mean over "
+            "the teachers (for methods with a value for every teacher). Best method per teacher in bold."
+        ),
+    )
+    methods = _ordered((k[3] for k in keys), METHOD_ORDER)
+    table.rows = sorted({(k[0], k[1], k[3]) for k in keys}, key=lambda r: (_row_key(r[:2]), methods.index(r[2])))
+    table.columns = [*teachers, "Mean"]
+    for task, feedback, teacher, method in keys:
+        table.cells[((task, feedback, method), teacher)] = scores[(task, feedback, teacher, method)]
+    for row in table.rows:
+        cells = [table.cells.get((row, t)) for t in teachers]
+        if all(c is not None and c.available for c in cells):
+            table.cells[(row, "Mean")] = Cell(float(np.mean([c.mean for c in cells])), math.nan, len(cells), summary=True)
+    blocks: dict[tuple, list[tuple]] = defaultdict(list)
+    for row in table.rows:
+        blocks[row[:2]].append(row)
+    table.mark_best([(row, column) for row in rows] for rows in blocks.values() for column in table.columns)
+    return table
+
+
+def stability_table(runs: list[Run]) -> Table | None:
+    """Reward stability (paper App. H.1): mean (s.d.) over seeds of the per-run probe variance;
+    rows (task, feedback, teacher), method columns; lower is more stable (best in bold)."""
+    groups: dict[tuple, list[float]] = defaultdict(list)
+    for run in runs:
+        if run.probe_variance is not None:
+            groups[(*run.condition, run.method)].append(run.probe_variance)
+    if not groups:
+        return None
+    table = Table(
+        title="Reward stability", row_fields=("task", "feedback", "teacher"), column_field="method",
+        number_format=".3g",
+        caption=(
+            "Variance of each probe transition's predicted reward across reward updates, averaged over the probe "
+            "transitions; mean (s.d.) over seeds. Lower is more stable (lowest in bold)."
+        ),
+    )
+    table.rows = sorted({k[:3] for k in groups}, key=lambda r: (_row_key(r[:2]), _teacher_key(r[2])))
+    table.columns = _ordered((k[3] for k in groups), METHOD_ORDER)
+    for key, values in groups.items():
+        table.cells[(key[:3], key[3])] = Cell.of(values)
+    table.mark_best([[(row, c) for c in table.columns] for row in table.rows], highest=False)
+    return table
+
+
+def reuse_table(scores: dict[tuple, Cell], runs: list[Run]) -> Table | None:
+    """Reward reuse (paper App. H.2): per source method, the normalised return of the jointly
+    trained policy and of SAC trained from scratch on the frozen reward."""
+    reuse = {(*r.condition, r.source_method): r.method for r in runs if r.kind == "reuse"}
+    if not reuse:
+        return None
+    table = Table(
+        title="Reward reuse", row_fields=("task", "feedback", "teacher", "reward"), column_field="policy",
+        caption=(
+            "Normalised return, mean (s.d.) over seeds, of the policy learned jointly with the reward (Joint) and of "
+            "SAC trained from scratch on the frozen learned reward (Reused)."
+        ),
+    )
+    table.rows = sorted(reuse, key=lambda r: (_row_key(r[:2]), _teacher_key(r[2]), r[3]))
+    table.columns = ["Joint", "Reused"]
+    for row, method in reuse.items():
+        task, feedback, teacher, source = row
+        if (task, feedback, teacher, source) in scores:
+            table.cells[(row, "Joint")] = scores[(task, feedback, teacher, source)]
+        table.cells[(row, "Reused")] = scores[(task, feedback, teacher, method)]
+    table.mark_best([[(row, c) for c in table.columns] for row in table.rows])
+    return table
+
+
+def _teacher_key(teacher: str | None) -> tuple:
+    if teacher in TEACHER_ORDER:
+        return (0, TEACHER_ORDER.index(teacher), "")
+    return (1, 0, teacher or "")
+
+
+# --------------------------------------------------------------------------- the report
+@dataclass
+class Report:
+    """Everything ``reedrl report`` writes, as data."""
+
+    root: Path
+    runs: list[Run]
+    notes: list[str]
+    teacher: str | None
+    """The teacher of the main table and the learning curves."""
+    teachers: list[str]
+    references: dict[str, Curve]
+    missing_references: list[str]
+    scores: dict[tuple, Cell]
+    """Normalised return per (task, feedback, teacher, method)."""
+    main: Table
+    by_teacher: Table | None
+    stability: Table | None
+    reuse: Table | None
+
+    def method_names(self) -> list[str]:
+        """Every method but the reference, in the tables' column order (reuse methods last)."""
+        learned = _ordered((r.method for r in self.runs if r.kind == "learned"), METHOD_ORDER)
+        return learned + sorted({r.method for r in self.runs if r.kind == "reuse"} - set(learned))
+
+    def runs_where(self, **criteria: Any) -> list[Run]:
+        return [r for r in self.runs if all(getattr(r, k) == v for k, v in criteria.items())]
+
+    def learning_curves(self) -> dict[tuple[str, int | None], list[tuple[str, Curve]]]:
+        """Per (task, feedback) panel of the main teacher: (method, curve) lines, SAC first.
+
+        MetaWorld panels hold success rates, the others eval returns. A task with only SAC
+        runs has one panel, ``(task, None)``.
+        """
+        panels: dict[tuple, list[tuple[str, Curve]]] = {}
+        learned = [r for r in self.runs if r.kind == "learned" and r.teacher == self.teacher]
+        keys = {(r.task, r.feedback) for r in learned}
+        keys |= {(task, None) for task in self.references if not any(k[0] == task for k in keys)}
+        for task, feedback in sorted(keys, key=_row_key):
+            metric = "success" if task.startswith("metaworld/") else "returns"
+            lines = []
+            reference = self.runs_where(task=task, kind="reference")
+            if reference:
+                lines.append((reference[0].method, mean_curve(reference, metric)))
+            here = [r for r in learned if r.task == task and r.feedback == feedback]
+            for method in _ordered((r.method for r in here), METHOD_ORDER):
+                lines.append((method, mean_curve([r for r in here if r.method == method], metric)))
+            panels[(task, feedback)] = lines
+        return panels
+
+    def reuse_curves(self) -> dict[tuple, list[tuple[str, Curve]]]:
+        """Per (task, feedback, teacher) with reuse runs: SAC, each joint source method and its reuse."""
+        panels: dict[tuple, list[tuple[str, Curve]]] = {}
+        reuse = [r for r in self.runs if r.kind == "reuse"]
+        for condition in sorted({r.condition for r in reuse}, key=lambda c: (_row_key(c[:2]), _teacher_key(c[2]))):
+            task = condition[0]
+            metric = "success" if task.startswith("metaworld/") else "returns"
+            lines = []
+            reference = self.runs_where(task=task, kind="reference")
+            if reference:
+                lines.append((reference[0].method, mean_curve(reference, metric)))
+            here = [r for r in reuse if r.condition == condition]
+            for source in sorted({r.source_method for r in here}):
+                joint = [r for r in self.runs if r.kind == "learned" and r.condition == condition and r.method == source]
+                if joint:
+                    lines.append((f"{source} (joint)", mean_curve(joint, metric)))
+                reused = [r for r in here if r.source_method == source]
+                lines.append((reused[0].method, mean_curve(reused, metric)))
+            panels[condition] = lines
+        return panels
+
+
+def build_report(root: Path, teacher: str | None = None, strict: bool = False, include_unfinished: bool = False) -> Report:
+    """Discover the runs under ``root`` and compute every table.
+
+    ``teacher``: the main table's teacher (default: oracle when present, else the most common).
+    ``strict``: a missing reference or a run that cannot be normalised raises ReportError
+    instead of being noted.
+    """
+    runs, notes = discover_runs(Path(root), include_unfinished)
+    references = {task: mean_curve(ref) for task, ref in _by(runs, "task", kind="reference").items()}
+    normalised_tasks = sorted({r.task for r in runs if r.kind != "reference"}, key=_task_key)
+    missing = [task for task in normalised_tasks if task not in references]
+    problems = [missing_reference_note(task) for task in missing]
+    scores = _learned_scores(runs, references, problems)
+    if strict and problems:
+        raise ReportError("; ".join(problems))
+    notes = problems + notes
+
+    teacher_counts = Counter(r.teacher for r in runs if r.kind == "learned")
+    teachers = sorted(teacher_counts, key=_teacher_key)
+    if teacher is None:
+        teacher = "oracle" if "oracle" in teacher_counts else (teacher_counts.most_common(1)[0][0] if teacher_counts else None)
+    elif teacher not in teacher_counts:
+        raise UnknownNameError("teacher (among the runs)", teacher, [t for t in teachers if t is not None])
+    if not teacher_counts:
+        notes.append("no learned-reward runs: only the ground-truth SAC curves are reported")
+    reused = {r.method for r in runs if r.kind == "reuse"}
+    for task, curve in references.items():
+        if curve.steps.size == 0:
+            notes.append(f"the SAC reference runs of {task} have no evaluation step in common")
+    return Report(
+        root=Path(root), runs=runs, notes=notes, teacher=teacher, teachers=teachers, references=references,
+        missing_references=missing, scores=scores, main=main_table(scores, teacher, reused),
+        by_teacher=teacher_table(scores, teachers, reused) if len(teachers) > 1 else None,
+        stability=stability_table(runs), reuse=reuse_table(scores, runs),
+    )
+
+
+def _by(runs: list[Run], attribute: str, **criteria: Any) -> dict[Any, list[Run]]:
+    groups: dict[Any, list[Run]] = defaultdict(list)
+    for run in runs:
+        if all(getattr(run, k) == v for k, v in criteria.items()):
+            groups[getattr(run, attribute)].append(run)
+    return dict(groups)
+
+
+# --------------------------------------------------------------------------- rendering
+def _row_labels(row: tuple) -> list[str]:
+    return ["" if v is None and i > 0 else (format_feedback(v) if isinstance(v, int) else str(v)) for i, v in enumerate(row)]
+
+
+def _display_rows(table: Table) -> list[list[str]]:
+    """Row labels with a repeated leading value blanked (the paper's multirow look)."""
+    shown, previous = [], None
+    for row in table.rows:
+        labels = _row_labels(row)
+        if previous is not None and labels[0] == previous[0] and len(labels) > 1:
+            out = [""] + labels[1:]
+            if len(labels) > 2 and labels[1] == previous[1]:
+                out[1] = ""
+        else:
+            out = labels
+        previous = labels
+        shown.append(out)
+    return shown
+
+
+def to_markdown(table: Table, counts: bool = False) -> str:
+    """The table as GitHub Markdown (best cells **bold**); ``counts``: seeds per cell instead."""
+    header = [f.capitalize() for f in table.row_fields] + table.columns
+    lines = ["| " + " | ".join(_md_escape(h) for h in header) + " |", "|" + "---|" * len(header)]
+    for row, labels in zip(table.rows, _display_rows(table), strict=True):
+        cells = []
+        for column in table.columns:
+            cell = table.cell(row, column)
+            if counts:
+                cells.append(str(cell.n) if cell is not None and not cell.summary else "-" if cell is None else "")
+                continue
+            text = table.text(row, column)
+            cells.append(f"**{text}**" if (row, column) in table.bold else text)
+        lines.append("| " + " | ".join([_md_escape(v) for v in labels] + cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _md_escape(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+_LATEX_SPECIAL = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
+                  "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}"}
+
+
+def _latex_escape(text: str) -> str:
+    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text)
+
+
+def to_latex(table: Table) -> str:
+    """The table as a booktabs ``tabular`` (best cells ``\\textbf``); needs ``\\usepackage{booktabs}``."""
+    spec = "l" * len(table.row_fields) + "c" * len(table.columns)
+    header = [f.capitalize() for f in table.row_fields] + table.columns
+    lines = [
+        f"% {table.title}. {table.caption}",
+        "% needs \\usepackage{booktabs}",
+        f"\\begin{{tabular}}{{{spec}}}",
+        "\\toprule",
+        " & ".join(_latex_escape(h) for h in header) + " \\\\",
+        "\\midrule",
+    ]
+    for i, (row, labels) in enumerate(zip(table.rows, _display_rows(table), strict=True)):
+        if i > 0 and labels[0]:  # a new task (or the Mean row): a rule, as the paper's tables
+            lines.append("\\midrule")
+        cells = []
+        for column in table.columns:
+            text = _latex_escape(table.text(row, column))
+            cells.append(f"\\textbf{{{text}}}" if (row, column) in table.bold else text)
+        lines.append(" & ".join([_latex_escape(v) for v in labels] + cells) + " \\\\")
+    lines += ["\\bottomrule", "\\end{tabular}"]
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(table: Table, path: Path) -> None:
+    """One line per cell: the row fields, the fixed fields, the column, mean, sd, n, bold."""
+    fields = [*table.row_fields, *table.fixed, table.column_field, "mean", "sd", "n", "bold"]
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(fields)
+        for row in table.rows:
+            for column in table.columns:
+                cell = table.cell(row, column)
+                if cell is None:
+                    continue
+                writer.writerow([
+                    *("" if v is None else v for v in row), *table.fixed.values(), column,
+                    "" if not cell.available else repr(cell.mean), "" if math.isnan(cell.sd) else repr(cell.sd),
+                    cell.n, int((row, column) in table.bold),
+                ])
+
+
+def _write_table(table: Table, out: Path, stem: str) -> list[Path]:
+    paths = [out / f"{stem}.md", out / f"{stem}.csv", out / f"{stem}.tex"]
+    paths[0].write_text(f"# {table.title}\n\n{table.caption}\n\n{to_markdown(table)}")
+    write_csv(table, paths[1])
+    paths[2].write_text(to_latex(table))
+    return paths
+
+
+def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
+    """``report.md``: the tables, links to the figures, the references and the notes."""
+    runs = report.runs
+    kinds = Counter(r.kind for r in runs)
+    lines = [
+        f"# reedrl report: {report.root}",
+        "",
+        f"{len(runs)} runs: {kinds['reference']} ground-truth SAC, {kinds['learned']} learned-reward, "
+        f"{kinds['reuse']} reward-reuse; tasks: {', '.join(sorted({r.task for r in runs}, key=_task_key))}; "
+        f"teachers: {', '.join(str(t) for t in report.teachers) or '-'}.",
+        "",
+    ]
+    if report.notes:
+        lines += ["**Notes** (see the end of this report):", ""]
+        lines += [f"- {note}" for note in report.notes if note.startswith("no ground-truth SAC runs")]
+        lines.append("")
+    lines += ["## Normalised returns", "", report.main.caption, "", to_markdown(report.main)]
+    for task in report.missing_references:
+        lines += [f"*{missing_reference_note(task)}.*", ""]
+    if report.main.rows:
+        lines += ["Seeds per cell:", "", to_markdown(report.main, counts=True)]
+    lines += ["References (SAC on the ground-truth reward):", ""]
+    lines += [f"- {task}: {curve.n} seed(s), {curve.steps.size} evaluation steps" for task, curve in sorted(report.references.items())]
+    lines += [f"- {task}: **missing**" for task in report.missing_references]
+    lines.append("")
+    if report.by_teacher is not None:
+        lines += ["## Normalised returns per teacher", "", report.by_teacher.caption, "", to_markdown(report.by_teacher),
+                  "Seeds per cell:", "", to_markdown(report.by_teacher, counts=True)]
+    for title, key in (("Learning curves", "learning_curves"), ("Reward stability", "stability"), ("Reward reuse", "reuse")):
+        table = {"stability": report.stability, "reuse": report.reuse}.get(key)
+        if key != "learning_curves" and table is None:
+            continue
+        lines += [f"## {title}", ""]
+        if key == "learning_curves":
+            lines += [f"Mean and s.d. over seeds with the {report.teacher} teacher; SAC on the ground truth in every panel of "
+                      "its task; MetaWorld panels plot the success rate.", ""]
+        if table is not None:
+            lines += [table.caption, "", to_markdown(table), "Seeds per cell:", "", to_markdown(table, counts=True)]
+        for path in figures.get(key, []):
+            if path.suffix == ".png":
+                lines += [f"![{title}]({path.name})", ""]
+        if figures.get(key):
+            lines += ["Files: " + ", ".join(f"[{p.name}]({p.name})" for p in figures[key]), ""]
+    lines += ["## Notes", ""]
+    lines += [f"- {note}" for note in report.notes] or ["- none"]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
+    """Write every table (Markdown, CSV, LaTeX), the figures and ``report.md`` into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = _write_table(report.main, out, "normalized_returns")
+    if report.missing_references:
+        path = out / "normalized_returns.md"
+        path.write_text(path.read_text() + "\n" + "".join(f"*{missing_reference_note(t)}.*\n" for t in report.missing_references))
+    if report.by_teacher is not None:
+        written += _write_table(report.by_teacher, out, "teachers")
+    figure_paths: dict[str, list[Path]] = {}
+    if report.stability is not None:
+        write_csv(report.stability, out / "stability.csv")
+        written.append(out / "stability.csv")
+        figure_paths["stability"] = [out / "stability.csv"]
+    if report.reuse is not None:
+        written += _write_table(report.reuse, out, "reuse")
+    if figures:
+        from reedrl.experiments import report_figures
+
+        figure_paths["learning_curves"] = report_figures.plot_learning_curves(report, out / "learning_curves")
+        if report.stability is not None:
+            figure_paths["stability"] = report_figures.plot_stability(report, out / "stability") + figure_paths["stability"]
+        if report.reuse is not None:
+            figure_paths["reuse"] = report_figures.plot_reuse(report, out / "reuse")
+        written += [p for key in ("learning_curves", "stability", "reuse") for p in figure_paths.get(key, []) if p.suffix != ".csv"]
+    (out / "report.md").write_text(render_markdown(report, figure_paths))
+    written.append(out / "report.md")
+    return written
