@@ -293,3 +293,16 @@ def test_cli_report(runs_dir, tmp_path):
     (tmp_path / "empty").mkdir()
     result = run_cli("report", str(tmp_path / "empty"), timeout=120)
     assert result.returncode == 2 and "no reedrl runs under" in result.stderr
+
+
+def test_seeds_with_different_configs_are_noted_and_the_default_teacher_is_the_most_common(tmp_path):
+    write_run(tmp_path, "sac-0", sac(seed=0), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "sac-1", sac(seed=1, steps=1000), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "noisy-0", pebble(seed=0, teacher="noisy"), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "noisy-1", pebble(seed=1, teacher="noisy"), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "skip-0", pebble(seed=0, teacher="skip"), [1.0, 2.0, 3.0])
+    report = build_report(tmp_path)
+    assert report.teacher == "noisy"
+    assert report.main.text(("dmc/walker-walk", 500), "PEBBLE") == "1.00 (0.00)"
+    assert any(n.startswith("SAC on dmc/walker-walk: its seeds' configs differ in steps") for n in report.notes)
+    assert not any("PEBBLE on" in n for n in report.notes)  # same config but the seed
