@@ -306,3 +306,11 @@ def test_seeds_with_different_configs_are_noted_and_the_default_teacher_is_the_m
     assert report.main.text(("dmc/walker-walk", 500), "PEBBLE") == "1.00 (0.00)"
     assert any(n.startswith("SAC on dmc/walker-walk: its seeds' configs differ in steps") for n in report.notes)
     assert not any("PEBBLE on" in n for n in report.notes)  # same config but the seed
+
+
+def test_a_zero_reference_step_is_named(tmp_path):
+    write_run(tmp_path, "sac", sac(), [0.0, 2.0, 3.0])
+    write_run(tmp_path, "pebble", pebble(), [1.0, 2.0, 3.0])
+    report = build_report(tmp_path)
+    assert any("pebble:" in n and "steps [10000]" in n for n in report.notes)
+    assert report.main.text(("dmc/walker-walk", 500), "PEBBLE") == "n/a"

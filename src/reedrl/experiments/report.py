@@ -210,6 +210,7 @@ def probe_variance(predictions: np.ndarray) -> float:
     predictions = np.asarray(predictions, dtype=np.float64)
     if predictions.ndim != 2 or predictions.shape[0] < 2 or predictions.shape[1] < 1:
         raise ConfigError(f"probe_variance needs (updates >= 2, transitions >= 1) predictions, got shape {predictions.shape}")
+    # ddof=0: the variance over all of the run's updates (they are the population, not a sample)
     return float(np.var(predictions, axis=0).mean())
 
 
@@ -516,7 +517,9 @@ def _learned_scores(runs: list[Run], references: dict[str, Curve], problems: lis
             try:
                 values.append(normalized_return(run.returns[run_index], reference.mean[ref_index]))
             except ConfigError as exc:
-                problems.append(f"{run.name}: {exc}; left out")
+                bad = common[(reference.mean[ref_index] == 0) | ~np.isfinite(reference.mean[ref_index])]
+                where = f" (reference of {run.task} zero or non-finite at steps {bad.tolist()})" if bad.size else ""
+                problems.append(f"{run.name}: {exc}{where}; left out")
         scores[key] = Cell.of(values) if values else Cell.unavailable(len(members))
     return scores
 
