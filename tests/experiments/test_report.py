@@ -15,10 +15,8 @@ from reedrl.experiments.report import (
     format_feedback,
     method_name,
     probe_variance,
-    to_latex,
-    to_markdown,
-    write_report,
 )
+from reedrl.experiments.report_render import to_latex, to_markdown, write_report
 from tests.conftest import run_cli
 
 STEPS = [10_000, 20_000, 30_000]

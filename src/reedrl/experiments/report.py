@@ -1,7 +1,8 @@
 """``reedrl report RUNS_DIR``: find finished runs, group them and build the paper's tables.
 
 Everything here is pure (files in, tables out) so it can be tested on synthetic run
-directories; the matplotlib figures live in :mod:`reedrl.experiments.report_figures`.
+directories; :mod:`reedrl.experiments.report_render` writes the tables (Markdown, CSV, LaTeX)
+and ``report.md``, :mod:`reedrl.experiments.report_figures` the matplotlib figures.
 
 * Discovery: every folder under RUNS_DIR holding a reedrl ``config.json`` is a run. Runs are
   read from the raw config dict (not :class:`RunConfig`), so runs written by older or newer
@@ -444,7 +445,8 @@ def _ordered(names: Iterable[str], order: Sequence[str]) -> list[str]:
     return sorted(set(names), key=key)
 
 
-def _task_key(task: str) -> tuple:
+def task_key(task: str) -> tuple:
+    """Sort key of task names: DMC, then MetaWorld, then the rest, alphabetically within each."""
     suite = task.split("/", 1)[0]
     suites = ("dmc", "metaworld", "toy")
     return (suites.index(suite) if suite in suites else len(suites), task)
@@ -452,7 +454,7 @@ def _task_key(task: str) -> tuple:
 
 def _row_key(condition: tuple) -> tuple:
     task, feedback = condition[0], condition[1]
-    return (_task_key(task), -(feedback or 0), *condition[2:])
+    return (task_key(task), -(feedback or 0), *condition[2:])
 
 
 # --------------------------------------------------------------------------- tables
@@ -727,7 +729,7 @@ def build_report(root: Path, teacher: str | None = None, strict: bool = False, i
     """
     runs, notes = discover_runs(Path(root), include_unfinished)
     references = {task: mean_curve(ref) for task, ref in _by(runs, "task", kind="reference").items()}
-    normalised_tasks = sorted({r.task for r in runs if r.kind != "reference"}, key=_task_key)
+    normalised_tasks = sorted({r.task for r in runs if r.kind != "reference"}, key=task_key)
     missing = [task for task in normalised_tasks if task not in references]
     problems = [missing_reference_note(task) for task in missing]
     scores = _learned_scores(runs, references, problems)
@@ -761,182 +763,3 @@ def _by(runs: list[Run], attribute: str, **criteria: Any) -> dict[Any, list[Run]
         if all(getattr(run, k) == v for k, v in criteria.items()):
             groups[getattr(run, attribute)].append(run)
     return dict(groups)
-
-
-# --------------------------------------------------------------------------- rendering
-def _row_labels(row: tuple) -> list[str]:
-    return ["" if v is None and i > 0 else (format_feedback(v) if isinstance(v, int) else str(v)) for i, v in enumerate(row)]
-
-
-def _display_rows(table: Table) -> list[list[str]]:
-    """Row labels with a repeated leading value blanked (the paper's multirow look)."""
-    shown, previous = [], None
-    for row in table.rows:
-        labels = _row_labels(row)
-        if previous is not None and labels[0] == previous[0] and len(labels) > 1:
-            out = [""] + labels[1:]
-            if len(labels) > 2 and labels[1] == previous[1]:
-                out[1] = ""
-        else:
-            out = labels
-        previous = labels
-        shown.append(out)
-    return shown
-
-
-def to_markdown(table: Table, counts: bool = False) -> str:
-    """The table as GitHub Markdown (best cells **bold**); ``counts``: seeds per cell instead."""
-    header = [f.capitalize() for f in table.row_fields] + table.columns
-    lines = ["| " + " | ".join(_md_escape(h) for h in header) + " |", "|" + "---|" * len(header)]
-    for row, labels in zip(table.rows, _display_rows(table), strict=True):
-        cells = []
-        for column in table.columns:
-            cell = table.cell(row, column)
-            if counts:
-                cells.append(str(cell.n) if cell is not None and not cell.summary else "-" if cell is None else "")
-                continue
-            text = table.text(row, column)
-            cells.append(f"**{text}**" if (row, column) in table.bold else text)
-        lines.append("| " + " | ".join([_md_escape(v) for v in labels] + cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def _md_escape(text: str) -> str:
-    return text.replace("|", "\\|")
-
-
-_LATEX_SPECIAL = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
-                  "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}"}
-
-
-def _latex_escape(text: str) -> str:
-    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text)
-
-
-def to_latex(table: Table) -> str:
-    """The table as a booktabs ``tabular`` (best cells ``\\textbf``); needs ``\\usepackage{booktabs}``."""
-    spec = "l" * len(table.row_fields) + "c" * len(table.columns)
-    header = [f.capitalize() for f in table.row_fields] + table.columns
-    lines = [
-        f"% {table.title}. {table.caption}",
-        "% needs \\usepackage{booktabs}",
-        f"\\begin{{tabular}}{{{spec}}}",
-        "\\toprule",
-        " & ".join(_latex_escape(h) for h in header) + " \\\\",
-        "\\midrule",
-    ]
-    for i, (row, labels) in enumerate(zip(table.rows, _display_rows(table), strict=True)):
-        if i > 0 and labels[0]:  # a new task (or the Mean row): a rule, as the paper's tables
-            lines.append("\\midrule")
-        cells = []
-        for column in table.columns:
-            text = _latex_escape(table.text(row, column))
-            cells.append(f"\\textbf{{{text}}}" if (row, column) in table.bold else text)
-        lines.append(" & ".join([_latex_escape(v) for v in labels] + cells) + " \\\\")
-    lines += ["\\bottomrule", "\\end{tabular}"]
-    return "\n".join(lines) + "\n"
-
-
-def write_csv(table: Table, path: Path) -> None:
-    """One line per cell: the row fields, the fixed fields, the column, mean, sd, n, bold."""
-    fields = [*table.row_fields, *table.fixed, table.column_field, "mean", "sd", "n", "bold"]
-    with open(path, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(fields)
-        for row in table.rows:
-            for column in table.columns:
-                cell = table.cell(row, column)
-                if cell is None:
-                    continue
-                writer.writerow([
-                    *("" if v is None else v for v in row), *table.fixed.values(), column,
-                    "" if not cell.available else repr(cell.mean), "" if math.isnan(cell.sd) else repr(cell.sd),
-                    cell.n, int((row, column) in table.bold),
-                ])
-
-
-def _write_table(table: Table, out: Path, stem: str) -> list[Path]:
-    paths = [out / f"{stem}.md", out / f"{stem}.csv", out / f"{stem}.tex"]
-    paths[0].write_text(f"# {table.title}\n\n{table.caption}\n\n{to_markdown(table)}")
-    write_csv(table, paths[1])
-    paths[2].write_text(to_latex(table))
-    return paths
-
-
-def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
-    """``report.md``: the tables, links to the figures, the references and the notes."""
-    runs = report.runs
-    kinds = Counter(r.kind for r in runs)
-    lines = [
-        f"# reedrl report: {report.root}",
-        "",
-        f"{len(runs)} runs: {kinds['reference']} ground-truth SAC, {kinds['learned']} learned-reward, "
-        f"{kinds['reuse']} reward-reuse; tasks: {', '.join(sorted({r.task for r in runs}, key=_task_key))}; "
-        f"teachers: {', '.join(str(t) for t in report.teachers) or '-'}.",
-        "",
-    ]
-    if report.notes:
-        lines += ["**Notes** (see the end of this report):", ""]
-        lines += [f"- {note}" for note in report.notes if note.startswith("no ground-truth SAC runs")]
-        lines.append("")
-    lines += ["## Normalised returns", "", report.main.caption, "", to_markdown(report.main)]
-    for task in report.missing_references:
-        lines += [f"*{missing_reference_note(task)}.*", ""]
-    if report.main.rows:
-        lines += ["Seeds per cell:", "", to_markdown(report.main, counts=True)]
-    lines += ["References (SAC on the ground-truth reward):", ""]
-    lines += [f"- {task}: {curve.n} seed(s), {curve.steps.size} evaluation steps" for task, curve in sorted(report.references.items())]
-    lines += [f"- {task}: **missing**" for task in report.missing_references]
-    lines.append("")
-    if report.by_teacher is not None:
-        lines += ["## Normalised returns per teacher", "", report.by_teacher.caption, "", to_markdown(report.by_teacher),
-                  "Seeds per cell:", "", to_markdown(report.by_teacher, counts=True)]
-    for title, key in (("Learning curves", "learning_curves"), ("Reward stability", "stability"), ("Reward reuse", "reuse")):
-        table = {"stability": report.stability, "reuse": report.reuse}.get(key)
-        if key != "learning_curves" and table is None:
-            continue
-        lines += [f"## {title}", ""]
-        if key == "learning_curves":
-            lines += [f"Mean and s.d. over seeds with the {report.teacher} teacher; SAC on the ground truth in every panel of "
-                      "its task; MetaWorld panels plot the success rate.", ""]
-        if table is not None:
-            lines += [table.caption, "", to_markdown(table), "Seeds per cell:", "", to_markdown(table, counts=True)]
-        for path in figures.get(key, []):
-            if path.suffix == ".png":
-                lines += [f"![{title}]({path.name})", ""]
-        if figures.get(key):
-            lines += ["Files: " + ", ".join(f"[{p.name}]({p.name})" for p in figures[key]), ""]
-    lines += ["## Notes", ""]
-    lines += [f"- {note}" for note in report.notes] or ["- none"]
-    return "\n".join(lines) + "\n"
-
-
-def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
-    """Write every table (Markdown, CSV, LaTeX), the figures and ``report.md`` into ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = _write_table(report.main, out, "normalized_returns")
-    if report.missing_references:
-        path = out / "normalized_returns.md"
-        path.write_text(path.read_text() + "\n" + "".join(f"*{missing_reference_note(t)}.*\n" for t in report.missing_references))
-    if report.by_teacher is not None:
-        written += _write_table(report.by_teacher, out, "teachers")
-    figure_paths: dict[str, list[Path]] = {}
-    if report.stability is not None:
-        write_csv(report.stability, out / "stability.csv")
-        written.append(out / "stability.csv")
-        figure_paths["stability"] = [out / "stability.csv"]
-    if report.reuse is not None:
-        written += _write_table(report.reuse, out, "reuse")
-    if figures:
-        from reedrl.experiments import report_figures
-
-        figure_paths["learning_curves"] = report_figures.plot_learning_curves(report, out / "learning_curves")
-        if report.stability is not None:
-            figure_paths["stability"] = report_figures.plot_stability(report, out / "stability") + figure_paths["stability"]
-        if report.reuse is not None:
-            figure_paths["reuse"] = report_figures.plot_reuse(report, out / "reuse")
-        written += [p for key in ("learning_curves", "stability", "reuse") for p in figure_paths.get(key, []) if p.suffix != ".csv"]
-    (out / "report.md").write_text(render_markdown(report, figure_paths))
-    written.append(out / "report.md")
-    return written

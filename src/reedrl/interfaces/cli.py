@@ -141,7 +141,8 @@ def _preferences(args: argparse.Namespace) -> int:
 
 
 def _report_runs(args: argparse.Namespace) -> int:
-    from reedrl.experiments.report import build_report, write_report
+    from reedrl.experiments.report import build_report
+    from reedrl.experiments.report_render import write_report
 
     report = build_report(Path(args.runs_dir), teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished)
     out = Path(args.out) if args.out else Path(args.runs_dir) / "report"
