@@ -29,7 +29,7 @@ def write_run(root, name, config, returns, steps=STEPS, finished=True, probe=Non
     """A run directory as RunDirectory and the training loop write it."""
     path = root / name
     path.mkdir(parents=True)
-    meta = {"reedrl_run": "0.1.0", "git_commit": None, "config": config.to_dict()}
+    meta = {"reedrl_run": "0.1.0", "git_commit": "0123456789abcdef", "config": config.to_dict()}
     (path / "config.json").write_text(json.dumps(meta))
     success = [math.nan] * len(steps) if success is None else success
     with open(path / "eval.csv", "w", newline="") as f:
@@ -39,7 +39,7 @@ def write_run(root, name, config, returns, steps=STEPS, finished=True, probe=Non
         for i, (step, value) in enumerate(zip(steps, returns, strict=True)):
             writer.writerow([step, i, value, 0.0, success[i], 0, 0, math.nan, 1.0])
     if finished:
-        (path / "summary.json").write_text(json.dumps({"task": config.task, "seed": config.seed}))
+        (path / "summary.json").write_text(json.dumps({"task": config.task, "seed": config.seed, "wall_time_s": 360.0, "device": "cpu"}))
     if probe is not None:
         with open(path / "reward_probe.csv", "w", newline="") as f:
             writer = csv.writer(f)
@@ -245,6 +245,9 @@ def test_write_report_creates_every_file(report, tmp_path):
     text = (tmp_path / "report.md").read_text()
     assert "![Learning curves](learning_curves.png)" in text and "## Notes" in text
     assert "dmc/walker-walk: 2 seed(s), 3 evaluation steps" in text
+    finished = sum(run.finished for run in report.runs)
+    assert f"- reedrl commits: `0123456789ab` ({len(report.runs)} runs)" in text
+    assert f"- run time: {finished * 0.1:.2f} h summed over {finished} finished runs (median 6.0 min" in text
 
 
 def test_a_run_without_common_eval_steps_is_noted_or_an_error(tmp_path):

@@ -95,6 +95,11 @@ class Run:
     success: np.ndarray
     probe_variance: float | None = None
     """Reward stability of a learned run (None without a usable ``reward_probe.csv``)."""
+    git_commit: str | None = None
+    """The reedrl commit the run was created with (config.json)."""
+    wall_time_s: float | None = None
+    """Seconds the run took, over all its sittings (summary.json)."""
+    device: str | None = None
 
     @property
     def condition(self) -> tuple[str, int | None, str | None]:
@@ -240,11 +245,13 @@ def load_run(path: Path, root: Path) -> Run:
         kind = "learned"
         method = method_name(config)
     steps, returns, success = read_eval(path / EVAL_FILE)
+    summary = _read_json(path / SUMMARY_FILE) if (path / SUMMARY_FILE).is_file() else {}
     run = Run(
         path=path, name=str(path.relative_to(root)) if path != root else path.name, config=config, task=task,
         seed=int(config.get("seed", 0)), kind=kind, method=method,
         feedback=int(feedback) if feedback is not None else None, teacher=teacher, source_method=source_method,
         finished=(path / SUMMARY_FILE).is_file(), steps=steps, returns=returns, success=success,
+        git_commit=meta.get("git_commit"), wall_time_s=summary.get("wall_time_s"), device=summary.get("device"),
     )
     return run
 

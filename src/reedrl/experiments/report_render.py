@@ -8,6 +8,8 @@ import math
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 from reedrl.experiments.report import (
     Report,
     Table,
@@ -159,9 +161,26 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
                 lines += [f"![{title}]({path.name})", ""]
         if figures.get(key):
             lines += ["Files: " + ", ".join(f"[{p.name}]({p.name})" for p in figures[key]), ""]
+    lines += provenance_lines(report)
     lines += ["## Notes", ""]
     lines += [f"- {note}" for note in report.notes] or ["- none"]
     return "\n".join(lines) + "\n"
+
+
+def provenance_lines(report: Report) -> list[str]:
+    """Where the numbers come from: commits, devices and the compute the runs took."""
+    commits = Counter((run.git_commit or "unknown")[:12] for run in report.runs)
+    devices = Counter(run.device or "unknown" for run in report.runs)
+    times = [run.wall_time_s for run in report.runs if run.wall_time_s is not None]
+    lines = ["## Provenance", ""]
+    lines.append("- reedrl commits: " + ", ".join(f"`{c}` ({n} runs)" for c, n in commits.most_common()))
+    lines.append("- devices: " + ", ".join(f"{d} ({n} runs)" for d, n in devices.most_common()))
+    if times:
+        lines.append(
+            f"- run time: {sum(times) / 3600:.2f} h summed over {len(times)} finished runs "
+            f"(median {float(np.median(times)) / 60:.1f} min, longest {max(times) / 60:.1f} min)"
+        )
+    return [*lines, ""]
 
 
 def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
