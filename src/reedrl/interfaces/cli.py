@@ -1,4 +1,4 @@
-"""``reedrl`` command line: ``train``, ``train --resume``, ``tasks``.
+"""``reedrl`` command line: ``train``, ``train --resume``, ``tasks``, ``preferences``, ``sweep``.
 
 Bad input (unknown names, impossible configs, unusable run directories) prints one line
 ``reedrl: error: ...`` and exits with code 2 without writing anything.
@@ -44,6 +44,16 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
 
     sub.add_parser("tasks", help="list tasks and their presets")
+
+    sweep = sub.add_parser("sweep", help="run a grid of runs from a YAML spec (skips finished runs, resumes killed ones)")
+    sweep.add_argument("spec", help="sweep spec (YAML: name, out, profile, base, methods, grid; see README, Sweeps)")
+    sweep.add_argument("--backend", default="local", help="local (default: a process pool on this machine) or ray")
+    sweep.add_argument("--address", help="with --backend ray: an existing Ray cluster (default: start a local Ray instance)")
+    sweep.add_argument("--workers", type=int, help="runs at a time (default: the machine's cores // --threads)")
+    sweep.add_argument("--threads", type=int, default=1, help="torch threads per run (default: 1)")
+    sweep.add_argument("--out", help="parent folder of the run directories (default: the spec's out)")
+    sweep.add_argument("--only", metavar="SUBSTRING", help="only the runs whose name contains SUBSTRING")
+    sweep.add_argument("--dry-run", action="store_true", help="list the runs (done / resumable / new) and their commands")
 
     prefs = sub.add_parser("preferences", help="summarise (and export) a run's preference labels")
     prefs.add_argument("run_dir", help="a run directory")
@@ -140,6 +150,13 @@ def main(argv: list[str] | None = None) -> int:
             return _train(args)
         if args.command == "preferences":
             return _preferences(args)
+        if args.command == "sweep":
+            from reedrl.experiments.sweep_runner import sweep_command
+
+            return sweep_command(
+                args.spec, out=args.out, backend=args.backend, address=args.address, workers=args.workers,
+                threads=args.threads, only=args.only, dry_run=args.dry_run,
+            )
         return _tasks()
     except (ReedrlError, RunDirectoryError) as exc:
         print(f"reedrl: error: {exc}", file=sys.stderr)
