@@ -135,16 +135,16 @@ def execute_run(job: RunJob, stop: threading.Event | None = None, processes: _Pr
 
 
 def last_error_line(text: str) -> str | None:
-    """The line that says why a run failed: the last ``reedrl: error:`` line, else the last line of
-    the last traceback (its exception), else None."""
+    """The line that says why a run failed: the last ``reedrl: error:`` line, else the exception
+    line of the last traceback, else None."""
     lines = text.splitlines()
     for line in reversed(lines):
         if line.startswith(ERROR_PREFIX):
             return line.strip()
     starts = [i for i, line in enumerate(lines) if line.startswith("Traceback (most recent call last)")]
     if starts:
-        # The exception line is the last unindented line after the frames.
-        for line in reversed(lines[starts[-1] + 1 :]):
+        # The frames are indented; the first unindented line after them is the exception.
+        for line in lines[starts[-1] + 1 :]:
             if line.strip() and not line.startswith((" ", "\t")):
                 return line.strip()
     return None

@@ -105,9 +105,14 @@ def sweep_command(
     threads: int = 1,
     only: str | None = None,
     dry_run: bool = False,
-    stream: TextIO = sys.stdout,
+    stream: TextIO | None = None,
 ) -> int:
-    """The ``reedrl sweep`` command; returns its exit code (errors in the spec raise ConfigError)."""
+    """The ``reedrl sweep`` command; returns its exit code (errors in the spec raise ConfigError).
+
+    Output (default: stdout) gets the live summary, each run's start and end, and the final
+    summary with every failed run's error line.
+    """
+    stream = stream if stream is not None else sys.stdout
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; valid choices: {', '.join(BACKENDS)}")
     if workers is not None and workers < 1:
@@ -183,7 +188,7 @@ def run_sweep(
             refresh()
     except KeyboardInterrupt as exc:
         result.interrupted = exc.signum if isinstance(exc, _Interrupted) else signal.SIGINT
-        display.event(f"interrupted: stopping {len(running)} running runs (the same command resumes them)")
+        display.event(f"interrupted: stopping {len(running)} running run{'' if len(running) == 1 else 's'} (the same command resumes them)")
         backend.close(terminate=True)
         for run in running.values():
             result.states.setdefault(run.name, "stopped")
