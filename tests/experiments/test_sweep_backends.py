@@ -16,10 +16,17 @@ import time
 import pytest
 import yaml
 
+from reedrl.errors import ConfigError
 from reedrl.experiments.config import parse_override
 from reedrl.experiments.rundir import RunDirectory
 from reedrl.experiments.sweep import SweepSpec, expand
-from reedrl.experiments.sweep_backends import RunJob, execute_run, last_error_line, log_locked
+from reedrl.experiments.sweep_backends import (
+    RunJob,
+    execute_run,
+    last_error_line,
+    log_locked,
+    make_backend,
+)
 from reedrl.experiments.sweep_runner import LiveSummary
 from reedrl.interfaces.cli import main
 from tests.conftest import TINY, cli_env, run_cli
@@ -210,3 +217,11 @@ def test_live_summary_redraws_in_place_on_a_terminal():
     summary.close()
     line = "[s] 0/3 done, 1 running, 0 failed, 2 pending"
     assert stream.getvalue() == f"\r\x1b[K{line}\r\x1b[Kfinished a\n{line}\n"
+
+
+def test_ray_backend_without_ray_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(ConfigError, match=r"pip install 'reedrl\[ray\]'"):
+        make_backend("ray", workers=1, threads=1)
+    with pytest.raises(ConfigError, match="--address is for --backend ray"):
+        make_backend("local", workers=1, threads=1, address="auto")

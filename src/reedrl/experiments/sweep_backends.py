@@ -9,7 +9,8 @@ under that lock, from the run directory:
 
 - ``summary.json`` exists: finished, skipped;
 - ``config.json`` exists: ``train --resume`` (from the last checkpoint; a run killed before its
-  first checkpoint restarts from step 0 but keeps the labels in its preference log);
+  first checkpoint restarts from step 0 but keeps the labels in its preference log; a resumed
+  run keeps the ``threads`` of its config);
 - otherwise: ``train`` creates the directory (an empty folder left by a kill inside the
   directory creation is removed first).
 
@@ -80,6 +81,9 @@ class Backend(Protocol):
 
     slots: int
 
+    def describe(self) -> str:
+        """Where the runs go, for the sweep's first line."""
+
     def submit(self, job: RunJob) -> concurrent.futures.Future[RunOutcome]: ...
 
     def close(self, terminate: bool) -> None:
@@ -118,7 +122,7 @@ def execute_run(job: RunJob, stop: threading.Event | None = None, processes: _Pr
         if processes is not None:
             processes.add(process)
         try:
-            returncode = process.wait()
+            returncode = _wait(process)
         except BaseException:  # KeyboardInterrupt (a Ray cancel): stop the child before leaving
             _terminate(process)
             raise
@@ -194,6 +198,16 @@ def _lock(handle: IO[bytes], stop: threading.Event | None) -> bool:
                 time.sleep(LOCK_POLL_S)
 
 
+def _wait(process: subprocess.Popen) -> int:
+    """``process.wait()`` in short slices: Ray delivers a cancel as an exception between Python
+    bytecodes, which a single blocking wait would hold off until the run ends."""
+    while True:
+        try:
+            return process.wait(timeout=LOCK_POLL_S)
+        except subprocess.TimeoutExpired:
+            continue
+
+
 def _terminate(process: subprocess.Popen) -> None:
     """SIGTERM, then SIGKILL after a grace period (the run resumes from its checkpoint)."""
     if process.poll() is not None:
@@ -255,7 +269,7 @@ class LocalBackend:
         self._processes = _ProcessSet()
 
     def describe(self) -> str:
-        return f"local, {self.slots} workers"
+        return f"local, {self.slots} worker{'' if self.slots == 1 else 's'}"
 
     def submit(self, job: RunJob) -> concurrent.futures.Future[RunOutcome]:
         return self._pool.submit(execute_run, job, self._stop, self._processes)

@@ -132,7 +132,7 @@ def sweep_command(
         return 0
     runner = make_backend(backend, workers, threads, address)
     stream.write(
-        f"sweep {spec.name}: {len(runs)} runs in {root} ({_state_counts(states)}); {getattr(runner, 'describe', lambda: backend)()}\n"
+        f"sweep {spec.name}: {len(runs)} runs in {root} ({_state_counts(states)}); {runner.describe()}\n"
         f"logs: {root / LOG_DIR}\n"
     )
     stream.flush()
