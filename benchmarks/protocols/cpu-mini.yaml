@@ -3,7 +3,7 @@
 # resumes interrupted ones). Every reduction from the paper is stated beside its value;
 # everything not listed is the paper preset (src/reedrl/experiments/presets.py).
 #
-#   reedrl sweep benchmarks/protocols/cpu-mini.yaml            # ~4 h on 2 cores
+#   reedrl sweep benchmarks/protocols/cpu-mini.yaml            # ~4 h on 2 cores: 2 runs at a time, 1 thread each
 #   reedrl report runs/cpu-mini --out benchmarks/results/cpu-mini
 name: cpu-mini
 out: runs/cpu-mini
@@ -13,7 +13,6 @@ base:
   eval_every: 5000              # B-Pref 10k: twice as many points on the shorter curve
   eval_episodes: 5              # B-Pref 10
   checkpoint_every: 5000
-  threads: 1                    # one core per run, two runs at once
   sac.hidden_units: 256         # paper 1024 (T6): 2 x 1024 runs at ~6 updates/s on this CPU
   sac.batch_size: 256           # paper 512 (T3)
   pebble.num_unsup_steps: 4000  # paper 9000 (Sec. 5), scaled with the run length
@@ -27,9 +26,9 @@ methods:
   pebble: {algo: pebble}
   reed-distillation: {algo: pebble, aux: reed-distillation}
   reed-contrastive: {algo: pebble, aux: reed-contrastive}
-grid:
+grid:                           # seed first: runs go seed by seed, so a partial sweep has whole seeds
+  seed: [0, 1, 2, 3, 4]
   task: [walker-walk]
   method: [sac, pebble, reed-distillation, reed-contrastive]
   feedback: [50]                # M = 5 per session (T4); 200 (M = 20) if the budget allows
   teacher: [oracle]
-  seed: [0, 1, 2, 3, 4]
