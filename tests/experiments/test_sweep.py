@@ -251,3 +251,21 @@ def test_only_selects_runs_by_substring(tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("sweep cpu-mini: 4 runs")
     assert all("fb200-mistake" in line for line in lines[1::2])
+
+
+def test_a_list_of_grids_is_their_union_with_shared_runs_kept_once(tmp_path):
+    dmc = {"task": ["walker-walk"], "method": ["sac", "pebble"], "feedback": [50], "teacher": ["oracle"], "seed": [0]}
+    labellers = {**dmc, "teacher": ["oracle", "mistake"]}
+    metaworld = {"task": ["button-press"], "method": ["pebble"], "feedback": [2500], "teacher": ["oracle"], "seed": [0]}
+    runs = expand(spec(grid=[dmc, labellers, metaworld]), tmp_path)
+    assert [r.name for r in runs] == [
+        "walker-walk/sac-s0",
+        "walker-walk/pebble-fb50-oracle-s0",
+        "walker-walk/pebble-fb50-mistake-s0",  # the labeller grid's oracle run and SAC are already listed
+        "button-press-v3/pebble-fb2500-oracle-s0",
+    ]
+    assert runs[-1].config.pebble.feedback == 2500 and runs[-1].config.pebble.queries_per_session == 12
+    with pytest.raises(ConfigError, match=r"grid\[1\]"):
+        spec(grid=[dmc, {**dmc, "colour": ["red"]}])
+    with pytest.raises(ConfigError, match="empty list"):
+        spec(grid=[])

@@ -23,6 +23,9 @@ The spec (``reedrl sweep SPEC.yaml``)::
       seed: [0, 1, 2]
       sac.actor_lr: [1e-3, 3e-4]   # any other axis is a dotted config key (part of the run name)
 
+``grid`` may also be a list of such mappings (e.g. one per suite, whose feedback amounts
+differ): the sweep is their union, each expanded in turn, a run listed twice kept once.
+
 Every combination of the axes is one run, in the order the axes are written (the last axis
 varies fastest). ``feedback`` and ``teacher`` mean nothing to SAC on the ground-truth reward,
 so methods with ``algo: sac`` (and no ``reward_from``) ignore them and their duplicates are
@@ -111,8 +114,8 @@ class SweepSpec:
     profile: str
     base: Mapping[str, Any]
     methods: Mapping[str, MethodSpec]
-    grid: Mapping[str, tuple[Any, ...]]
-    """Axis name -> its values, in the spec's order."""
+    grids: tuple[Mapping[str, tuple[Any, ...]], ...]
+    """Each grid: axis name -> its values, in the spec's order (one grid unless ``grid`` is a list)."""
 
     @classmethod
     def load(cls, path: str | Path) -> SweepSpec:
@@ -152,13 +155,16 @@ class SweepSpec:
         }
         if not methods:
             raise ConfigError("sweep spec methods is empty; define at least one method")
-        grid = _grid(_mapping(data["grid"], "grid"), methods)
-        spec = cls(name=name, out=out, profile=profile, base=base, methods=methods, grid=grid)
+        raw_grids = data["grid"] if isinstance(data["grid"], list) else [data["grid"]]
+        if not raw_grids:
+            raise ConfigError("sweep spec grid is an empty list; give at least one grid")
+        grids = tuple(_indexed_grid(g, i, len(raw_grids), methods) for i, g in enumerate(raw_grids))
+        spec = cls(name=name, out=out, profile=profile, base=base, methods=methods, grids=grids)
         spec._check_consistency()
         return spec
 
     def _check_consistency(self) -> None:
-        axis_keys = {AXIS_KEYS[a] for a in AXIS_KEYS if a in self.grid} | set(self.extra_axes)
+        axis_keys = {AXIS_KEYS[a] for grid in self.grids for a in AXIS_KEYS if a in grid} | set(self.extra_axes)
         for where, overrides in [("base", self.base)] + [
             (f"methods.{m.name}.overrides", m.overrides) for m in self.methods.values()
         ]:
@@ -167,7 +173,10 @@ class SweepSpec:
                     raise ConfigError(f"{where}: {key} is set by the sweep (keys it sets: {', '.join(SWEEP_KEYS)})")
                 if key in axis_keys:
                     raise ConfigError(f"{where}: {key} is also a grid axis; set it in one place")
-        selected = set(self.grid["method"])
+        for grid in self.grids:
+            self._check_reward_sources(set(grid["method"]))
+
+    def _check_reward_sources(self, selected: set[str]) -> None:
         for method in self.methods.values():
             if method.reward_from is None:
                 continue
@@ -190,8 +199,8 @@ class SweepSpec:
 
     @property
     def extra_axes(self) -> tuple[str, ...]:
-        """The grid's dotted config-key axes, in spec order."""
-        return tuple(axis for axis in self.grid if axis not in NAMED_AXES)
+        """The grids' dotted config-key axes, in spec order."""
+        return tuple(dict.fromkeys(axis for grid in self.grids for axis in grid if axis not in NAMED_AXES))
 
 
 @dataclass(frozen=True)
@@ -225,23 +234,24 @@ def expand(spec: SweepSpec, out: str | Path | None = None, threads: int = 1) -> 
         raise ConfigError(f"threads must be a positive integer, got {threads!r}")
     root = sweep_out(spec, out)
     tasks = {}
-    for task in spec.grid["task"]:
+    for task in (task for grid in spec.grids for task in grid["task"]):
         try:
             tasks[task] = canonical_task_name(task)
         except ReedrlError as exc:
             raise ConfigError(f"grid.task: {exc}") from None
-    axes = list(spec.grid)
     runs: list[SweepRun] = []
     seen: set[str] = set()
     checked: set[str] = set()
-    for values in itertools.product(*(spec.grid[axis] for axis in axes)):
-        point = dict(zip(axes, values, strict=True))
+    points = (
+        dict(zip(grid, values, strict=True)) for grid in spec.grids for values in itertools.product(*grid.values())
+    )
+    for point in points:
         method = spec.methods[point["method"]]
         if not method.uses_feedback:
             for axis in AXIS_KEYS:
                 point.pop(axis, None)
         name = run_name(tasks[point["task"]], method.name, point)
-        if name in seen:  # a SAC method repeated over the feedback/teacher axes
+        if name in seen:  # a SAC method repeated over the feedback/teacher axes, or a run in two grids
             continue
         seen.add(name)
         runs.append(_build_run(spec, method, tasks[point["task"]], point, root, name, threads, checked))
@@ -465,6 +475,15 @@ def _method(name: str, value: Any) -> MethodSpec:
         )
     overrides = _overrides(data.get("overrides") or {}, f"methods.{name}.overrides")
     return MethodSpec(name=name, algo=algo, aux=aux, reward_net=reward_net, overrides=overrides, reward_from=reward_from)
+
+
+def _indexed_grid(data: Any, index: int, count: int, methods: Mapping[str, MethodSpec]) -> dict[str, tuple[Any, ...]]:
+    if count == 1:
+        return _grid(_mapping(data, "grid"), methods)
+    try:
+        return _grid(_mapping(data, f"grid[{index}]"), methods)
+    except ConfigError as exc:
+        raise ConfigError(f"grid[{index}]: {exc}") from None
 
 
 def _grid(data: dict[str, Any], methods: Mapping[str, MethodSpec]) -> dict[str, tuple[Any, ...]]:
