@@ -315,3 +315,16 @@ def test_a_zero_reference_step_is_named(tmp_path):
     report = build_report(tmp_path)
     assert any("pebble:" in n and "steps [10000]" in n for n in report.notes)
     assert report.main.text(("dmc/walker-walk", 500), "PEBBLE") == "n/a"
+
+
+def test_final_returns_table_has_sac_in_every_row_of_its_task(report):
+    table = report.final
+    assert ("dmc/walker-walk", 500) in table.rows and ("dmc/walker-walk", 50) in table.rows
+    assert table.columns[0] == "SAC"
+    sac_final = float(np.mean([r[-1] for r in WALKER_SAC]))
+    for feedback in (50, 500):
+        assert table.cell(("dmc/walker-walk", feedback), "SAC").mean == pytest.approx(sac_final)
+    pebble_500 = table.cell(("dmc/walker-walk", 500), "PEBBLE")
+    assert pebble_500.n == 2 and pebble_500.mean == pytest.approx(0.6 * WALKER_REF[-1])
+    assert (("dmc/walker-walk", 500), "SAC") in table.bold  # the reference beats every learned reward here
+    assert table.cell(("dmc/walker-walk", 500), "SAC (reused PEBBLE)") is None  # reuse runs have their own table

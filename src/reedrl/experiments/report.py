@@ -571,6 +571,35 @@ def main_table(scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable
     return table
 
 
+def final_return_table(runs: list[Run], teacher: str | None) -> Table:
+    """Mean (s.d.) over seeds of the last evaluation's return, rows (task, feedback), one column
+    per method with SAC on the ground truth in every row of its task. Unlike Eq. 6 it does not
+    divide by the reference at early steps, where short runs' SAC returns are near zero."""
+    groups: dict[tuple, list[float]] = defaultdict(list)
+    for run in runs:
+        if run.returns.size and (run.kind == "reference" or (run.kind == "learned" and run.teacher == teacher)):
+            groups[(run.task, run.feedback, run.method)].append(float(run.returns[-1]))
+    table = Table(
+        title="Final returns", row_fields=("task", "feedback"), column_field="method", fixed={"teacher": teacher or ""},
+        number_format=".0f",
+        caption=(
+            f"Mean (s.d.) over seeds of the ground-truth return at the last evaluation, {teacher} teacher; SAC is "
+            "trained on the ground-truth reward (the same runs in every row of its task). The best of each row is in bold."
+        ),
+    )
+    learned_rows = {(task, feedback) for task, feedback, _ in groups if feedback is not None}
+    reference_tasks = {task for task, feedback, _ in groups if feedback is None}
+    table.rows = sorted(learned_rows | {(t, None) for t in reference_tasks if not any(r[0] == t for r in learned_rows)}, key=_row_key)
+    reference_methods = _ordered({m for _, f, m in groups if f is None}, METHOD_ORDER)
+    table.columns = reference_methods + _ordered({m for _, f, m in groups if f is not None}, METHOD_ORDER)
+    for (task, feedback, method), values in groups.items():
+        rows = [r for r in table.rows if r[0] == task] if feedback is None else [(task, feedback)]
+        for row in rows:
+            table.cells[(row, method)] = Cell.of(values)
+    table.mark_best([[(row, c) for c in table.columns] for row in table.rows])
+    return table
+
+
 def teacher_table(scores: dict[tuple, Cell], teachers: list[str], exclude: Iterable[str] = ()) -> Table:
     """The paper's labeller comparison (App. "State-space Normalized Returns"): rows (task,
     feedback, method), one column per teacher and their Mean; the best method of each
@@ -671,6 +700,7 @@ class Report:
     scores: dict[tuple, Cell]
     """Normalised return per (task, feedback, teacher, method)."""
     main: Table
+    final: Table
     by_teacher: Table | None
     stability: Table | None
     reuse: Table | None
@@ -759,6 +789,7 @@ def build_report(root: Path, teacher: str | None = None, strict: bool = False, i
     return Report(
         root=Path(root), runs=runs, notes=notes, teacher=teacher, teachers=teachers, references=references,
         missing_references=missing, scores=scores, main=main_table(scores, teacher, reused),
+        final=final_return_table(runs, teacher),
         by_teacher=teacher_table(scores, teachers, reused) if len(teachers) > 1 else None,
         stability=stability_table(runs), reuse=reuse_table(scores, runs),
     )

@@ -143,6 +143,9 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
     lines += [f"- {task}: {curve.n} seed(s), {curve.steps.size} evaluation steps" for task, curve in sorted(report.references.items())]
     lines += [f"- {task}: **missing**" for task in report.missing_references]
     lines.append("")
+    if report.final.rows:
+        lines += ["## Final returns", "", report.final.caption, "", to_markdown(report.final),
+                  "Seeds per cell:", "", to_markdown(report.final, counts=True)]
     if report.by_teacher is not None:
         lines += ["## Normalised returns per teacher", "", report.by_teacher.caption, "", to_markdown(report.by_teacher),
                   "Seeds per cell:", "", to_markdown(report.by_teacher, counts=True)]
@@ -188,6 +191,7 @@ def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = _write_table(report.main, out, "normalized_returns")
+    written += _write_table(report.final, out, "final_returns")
     if report.missing_references:
         path = out / "normalized_returns.md"
         path.write_text(path.read_text() + "\n" + "".join(f"*{missing_reference_note(t)}.*\n" for t in report.missing_references))
