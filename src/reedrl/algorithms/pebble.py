@@ -10,6 +10,10 @@ the environment's reward. ``algo=pebble`` follows SPEC.md's timeline:
 4. a session every ``session_every`` (K) steps while feedback remains, each followed by a
    relabel; SAC trains on r_hat throughout.
 
+A pixel reward model (``reward.obs=pixels``) sees a frame of every buffered observation:
+the loop renders one after each reset and each step (the policy still acts on state), and the
+buffer keeps each once (:class:`reedrl.data.frames.FrameStore`).
+
 Checkpoints are taken at episode boundaries only, so a resumed run restarts from a fresh
 ``reset`` whose seed depends on the episode index: the continuation is exactly the run that
 was interrupted. Labels given after the last checkpoint are in the durable preference log and
@@ -77,6 +81,9 @@ class LoopComponents:
     sampler: QuerySampler | None = None
     preferences: PreferenceDataset | None = None
     hooks: list[LoopHook] = field(default_factory=list)
+    render_frame: Callable[[gym.Env], np.ndarray] | None = None
+    """Renders the training env's current state as a uint8 frame, when the reward model sees
+    frames (``reward.obs=pixels``); None otherwise."""
 
     @property
     def learns_reward(self) -> bool:
@@ -102,6 +109,7 @@ class PebbleLoop:
         p, s, cfg = self.parts, self.state, self.config
         pebble = cfg.pebble
         obs: np.ndarray | None = None
+        frame: np.ndarray | None = None  # the frame of obs, for a pixel reward model
         episode_return = 0.0
         episode_success = 0.0
         started = time.perf_counter() - s.wall_time
@@ -114,6 +122,7 @@ class PebbleLoop:
                     s.last_checkpoint_step = s.step
                     self.emit("checkpoint", s, {})
                 obs, _ = p.env.reset(seed=derive_seed(cfg.seed, "train-episode", s.episode))
+                frame = p.render_frame(p.env) if p.render_frame is not None else None
                 episode_return, episode_success = 0.0, 0.0
 
             # ---------------------------------------------------- feedback (PEBBLE)
@@ -146,17 +155,20 @@ class PebbleLoop:
 
             # ---------------------------------------------------- step the environment
             next_obs, true_reward, terminated, truncated, info = p.env.step(action)
+            next_frame = p.render_frame(p.env) if p.render_frame is not None else None
             if not p.learns_reward:
                 reward = float(true_reward)
             elif p.reward_model is not None and s.sessions > 0:
-                reward = float(p.reward_model.predict(obs[None], action[None])[0])
+                seen = frame if p.reward_model.observes_frames else obs
+                assert seen is not None
+                reward = float(p.reward_model.predict(seen[None], action[None])[0])
             else:
                 reward = 0.0  # overwritten by the relabel after the first session
             done = terminated or truncated
-            p.buffer.add(obs, action, reward, float(true_reward), next_obs, terminated, done)
+            p.buffer.add(obs, action, reward, float(true_reward), next_obs, terminated, done, frame, next_frame)
             episode_return += float(true_reward)
             episode_success = max(episode_success, float(info.get("success", 0.0)))
-            obs = next_obs
+            obs, frame = next_obs, next_frame
             s.step += 1
             self.emit("step", s, {})
             if done:
@@ -228,15 +240,16 @@ class PebbleLoop:
 
         s.feedback_used += num_queries
         s.feedback_labelled += int(np.count_nonzero(~np.isnan(labels)))
+        frames = p.reward_model.observes_frames  # train and relabel on frames, not states
         if p.preferences.num_labelled > 0:
-            arrays = p.preferences.training_arrays()
+            arrays = p.preferences.training_arrays(frames=frames)
             metrics.update(p.reward_trainer.train(*arrays, batch_size=self.config.reward.batch_size or num_queries))
             s.reward_accuracy = float(metrics.get("reward/accuracy", math.nan))
         for hook in p.hooks:
             metrics.update(hook.after_reward_update(self._context()))
 
         relabel = next((fn for h in p.hooks if (fn := h.relabel_fn(self._context())) is not None), None)
-        p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk)
+        p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk, frames=frames)
         s.sessions += 1
         metrics.update(
             {

@@ -115,6 +115,24 @@ class FrameStore:
         out[is_end] = self._end_frames[slot[is_end]]
         return out
 
+    def next_frame_known(self, index: np.ndarray) -> np.ndarray:
+        """bool ``(...)``: whether :meth:`next_frames` can answer for each index (False only for
+        the newest transition while its episode is still running)."""
+        index = self._check_index(index)
+        newest = (self.total_added - 1) % self.capacity
+        return (self._end_slot[index] != _NO_SLOT) | (index != newest)
+
+    @property
+    def stored(self) -> np.ndarray:
+        """The frames of every stored transition's observation, ``(len, *frame_shape)`` uint8,
+        by buffer index: a view (no copy, do not write to it), as ``ReplayBuffer.obs[:len]``."""
+        return self._frames[: len(self)]
+
+    @property
+    def bytes_per_transition(self) -> float:
+        """Bytes held per transition slot at full capacity, side array at its current size."""
+        return self.nbytes / self.capacity
+
     @property
     def nbytes(self) -> int:
         """Bytes held by the store's arrays."""

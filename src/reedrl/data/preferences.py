@@ -5,17 +5,24 @@ disk (written, flushed, ``fsync``-ed) before it returns, and a crash in the midd
 append (SIGKILL, power loss) can only leave a torn *last* record, which :meth:`open` drops;
 records written by earlier appends are never rewritten.
 
-File format (little-endian), ``reedrl-preference-log`` version 1::
+File format (little-endian), ``reedrl-preference-log`` version 1 (states only) or 2 (with
+frames)::
 
     header  : b"REEDRLPF" | uint32 json_length | uint32 crc32(json) | json
               json = {"format", "version", "obs_dim", "act_dim", "segment_length"}
+                     + (version 2) "frame_shape": [C, H, W]
     record* : b"PREC" | uint64 payload_length | uint32 crc32(tag + length + payload) | payload
     payload : uint32 n | int64 step | int64 session | int64 first_query_index
               | uint16 teacher_length | teacher (utf-8)
               | obs_1 f4 (n, l, obs_dim) | act_1 f4 (n, l, act_dim) | true_rewards_1 f4 (n, l)
               | start_indices_1 i8 (n,) | the same four for the second segments | labels f4 (n,)
+              | (version 2) frames_1 u1 (n, l, C, H, W) | frames_2 u1 (n, l, C, H, W)
 
 One record holds one ``append`` call (a batch of queries), so an append is all-or-nothing.
+A log without frames is written as version 1, byte for byte as before frames existed; a
+pixel reward model's log (version 2) also keeps the frames its segments were shown as, since
+the labels were given on them (the paid-for data: a frame store is overwritten as its ring
+wraps). Both versions open.
 """
 
 from __future__ import annotations
@@ -42,6 +49,9 @@ except ImportError:  # pragma: no cover
 MAGIC = b"REEDRLPF"
 FORMAT = "reedrl-preference-log"
 VERSION = 1
+"""The version of a log without frames."""
+FRAMES_VERSION = 2
+"""The version of a log that also stores each segment's frames."""
 _HEADER = struct.Struct("<8sII")  # magic, json length, crc32 of the json
 _RECORD = struct.Struct("<4sQI")  # tag, payload length, crc32 of tag + length + payload
 _TAG = b"PREC"
@@ -77,11 +87,18 @@ class PreferenceDataset:
 
     Labels: 1.0 first preferred, 0.0 second preferred, 0.5 equal, nan = skipped (stored so the
     query is never asked again; excluded from :meth:`training_arrays`).
+    With ``frame_shape`` ``(C, H, W)`` every appended segment must carry its uint8 frames,
+    which are stored beside its states.
     Build with :meth:`create`, :meth:`open` or :meth:`in_memory`.
     """
 
     def __init__(
-        self, obs_dim: int, act_dim: int, segment_length: int, path: Path | None = None
+        self,
+        obs_dim: int,
+        act_dim: int,
+        segment_length: int,
+        path: Path | None = None,
+        frame_shape: tuple[int, ...] | None = None,
     ) -> None:
         for name, value in (
             ("obs_dim", obs_dim),
@@ -95,6 +112,14 @@ class PreferenceDataset:
             int(act_dim),
             int(segment_length),
         )
+        if frame_shape is not None:
+            frame_shape = tuple(frame_shape)
+            if len(frame_shape) != 3 or not all(
+                isinstance(d, (int, np.integer)) and not isinstance(d, bool) and d >= 1 for d in frame_shape
+            ):
+                raise ConfigError(f"frame_shape: must be three positive integers (C, H, W), got {frame_shape!r}")
+            frame_shape = tuple(int(d) for d in frame_shape)
+        self.frame_shape: tuple[int, ...] | None = frame_shape
         self.path = path
         length = self.segment_length
         self._columns: dict[str, _Column] = {}
@@ -103,6 +128,8 @@ class PreferenceDataset:
             self._columns[f"act_{suffix}"] = _Column((length, self.act_dim), np.float32)
             self._columns[f"true_rewards_{suffix}"] = _Column((length,), np.float32)
             self._columns[f"start_indices_{suffix}"] = _Column((), np.int64)
+            if frame_shape is not None:
+                self._columns[f"frames_{suffix}"] = _Column((length, *frame_shape), np.uint8)
         for name, dtype in (
             ("labels", np.float32),
             ("steps", np.int64),
@@ -119,21 +146,29 @@ class PreferenceDataset:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def in_memory(cls, obs_dim: int, act_dim: int, segment_length: int) -> PreferenceDataset:
+    def in_memory(
+        cls, obs_dim: int, act_dim: int, segment_length: int, frame_shape: tuple[int, ...] | None = None
+    ) -> PreferenceDataset:
         """A dataset that never touches the disk (tests, tools)."""
-        return cls(obs_dim, act_dim, segment_length)
+        return cls(obs_dim, act_dim, segment_length, frame_shape=frame_shape)
 
     @classmethod
     def create(
-        cls, path: Path | str, obs_dim: int, act_dim: int, segment_length: int
+        cls,
+        path: Path | str,
+        obs_dim: int,
+        act_dim: int,
+        segment_length: int,
+        frame_shape: tuple[int, ...] | None = None,
     ) -> PreferenceDataset:
         """Start a new log at ``path``; raises :class:`RunDirectoryError` if it already holds queries.
 
         An existing log with matching sizes and no queries is reused (a run that crashed
-        before its first feedback session).
+        before its first feedback session). ``frame_shape`` makes a version-2 log that also
+        stores every segment's frames.
         """
         path = Path(path)
-        dataset = cls(obs_dim, act_dim, segment_length, path)
+        dataset = cls(obs_dim, act_dim, segment_length, path, frame_shape)
         if path.exists():
             existing = cls.open(path)
             if existing.num_queries > 0:
@@ -141,18 +176,18 @@ class PreferenceDataset:
                     f"{path} already holds {existing.num_queries} preference queries; open it to resume "
                     "or choose a new run directory"
                 )
-            existing._check_sizes(dataset.obs_dim, dataset.act_dim, dataset.segment_length)
+            existing._check_sizes(dataset.obs_dim, dataset.act_dim, dataset.segment_length, dataset.frame_shape)
             return existing
-        header = json.dumps(
-            {
-                "format": FORMAT,
-                "version": VERSION,
-                "obs_dim": dataset.obs_dim,
-                "act_dim": dataset.act_dim,
-                "segment_length": dataset.segment_length,
-            },
-            sort_keys=True,
-        ).encode()
+        fields: dict[str, Any] = {
+            "format": FORMAT,
+            "version": VERSION,
+            "obs_dim": dataset.obs_dim,
+            "act_dim": dataset.act_dim,
+            "segment_length": dataset.segment_length,
+        }
+        if dataset.frame_shape is not None:
+            fields.update(version=FRAMES_VERSION, frame_shape=list(dataset.frame_shape))
+        header = json.dumps(fields, sort_keys=True).encode()
         path.parent.mkdir(parents=True, exist_ok=True)
         # Header written to a temporary name and renamed: the log either exists whole or not at all.
         temporary = path.with_name(path.name + ".tmp")
@@ -174,7 +209,7 @@ class PreferenceDataset:
             raise RunDirectoryError(f"no preference log at {path}")
         with open(path, "rb") as f:
             info = _read_header(f, path)
-            dataset = cls(info["obs_dim"], info["act_dim"], info["segment_length"], path)
+            dataset = cls(info["obs_dim"], info["act_dim"], info["segment_length"], path, info["frame_shape"])
             dataset._end = f.tell()
             size = os.fstat(f.fileno()).st_size
             while dataset._end < size:
@@ -241,11 +276,18 @@ class PreferenceDataset:
         order = np.argsort(self._columns["query_indices"].values[where], kind="stable")
         return self._columns["labels"].values[where[order]].copy()
 
-    def training_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def training_arrays(
+        self, frames: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(obs_1, act_1, obs_2, act_2, labels)`` of the labelled queries only: ``(P, l, d)``
-        float32 segments and ``(P,)`` float32 labels (fresh copies)."""
+        float32 segments and ``(P,)`` float32 labels (fresh copies).
+
+        ``frames=True``: each segment's uint8 frames ``(P, l, C, H, W)`` in place of its states
+        (what a pixel reward model trains on); the log must store frames."""
+        if frames and self.frame_shape is None:
+            raise ConfigError("training_arrays(frames=True): this preference log stores no frames")
         labelled = ~np.isnan(self._columns["labels"].values)
-        names = ("obs_1", "act_1", "obs_2", "act_2", "labels")
+        names = ("frames_1", "act_1", "frames_2", "act_2", "labels") if frames else ("obs_1", "act_1", "obs_2", "act_2", "labels")
         obs_1, act_1, obs_2, act_2, labels = (
             self._columns[name].values[labelled] for name in names
         )
@@ -255,7 +297,8 @@ class PreferenceDataset:
         """Write every stored query (skipped included) to one ``.npz`` file, atomically.
 
         Keys: obs_1, act_1, true_rewards_1, start_indices_1, the same with _2, labels, steps,
-        sessions, query_indices, teachers (str per query), and obs_dim, act_dim, segment_length.
+        sessions, query_indices, teachers (str per query), and obs_dim, act_dim, segment_length;
+        a log with frames adds frames_1, frames_2 (uint8 ``(n, l, C, H, W)``) and frame_shape.
         """
         path = Path(path)
         arrays: dict[str, Any] = {
@@ -266,6 +309,8 @@ class PreferenceDataset:
         arrays.update(
             obs_dim=self.obs_dim, act_dim=self.act_dim, segment_length=self.segment_length
         )
+        if self.frame_shape is not None:
+            arrays["frame_shape"] = np.asarray(self.frame_shape, dtype=np.int64)
         temporary = path.with_name(path.name + ".tmp")
         with open(temporary, "wb") as f:
             np.savez(f, **arrays)
@@ -274,14 +319,17 @@ class PreferenceDataset:
         os.replace(temporary, path)
 
     # ------------------------------------------------------------------ internals
-    def _check_sizes(self, obs_dim: int, act_dim: int, segment_length: int) -> None:
+    def _check_sizes(
+        self, obs_dim: int, act_dim: int, segment_length: int, frame_shape: tuple[int, ...] | None
+    ) -> None:
         mine, theirs = (
-            (self.obs_dim, self.act_dim, self.segment_length),
-            (obs_dim, act_dim, segment_length),
+            (self.obs_dim, self.act_dim, self.segment_length, self.frame_shape),
+            (obs_dim, act_dim, segment_length, frame_shape),
         )
         if mine != theirs:
             raise RunDirectoryError(
-                f"{self.path} holds (obs_dim, act_dim, segment_length) = {mine}, but {theirs} was requested"
+                f"{self.path} holds (obs_dim, act_dim, segment_length, frame_shape) = {mine}, "
+                f"but {theirs} was requested"
             )
 
     def _validated(
@@ -325,6 +373,15 @@ class PreferenceDataset:
             block[f"start_indices_{suffix}"] = np.ascontiguousarray(
                 segments.start_indices, dtype="<i8"
             )
+            if self.frame_shape is not None:
+                expected_frames = (count, length, *self.frame_shape)
+                frames = segments.frames
+                if frames is None or frames.shape != expected_frames or frames.dtype != np.uint8:
+                    got = "none" if frames is None else f"{frames.dtype} {frames.shape}"
+                    raise ConfigError(
+                        f"pairs: segment frames {suffix} must be uint8 {expected_frames} (this log stores frames), got {got}"
+                    )
+                block[f"frames_{suffix}"] = np.ascontiguousarray(frames)
         block["labels"] = np.ascontiguousarray(labels, dtype="<f4")
         return block
 
@@ -337,7 +394,7 @@ class PreferenceDataset:
             _META.pack(count, step, session, first_index, len(name)),
             name,
         ]
-        parts += [memoryview(block[key]).cast("B") for key in _PAYLOAD_ORDER]
+        parts += [memoryview(block[key]).cast("B") for key in self._payload_order]
         return parts
 
     def _write_record(
@@ -411,7 +468,7 @@ class PreferenceDataset:
             teacher = payload[offset : offset + name_length].decode()
             offset += name_length
             block: dict[str, np.ndarray] = {}
-            for key in _PAYLOAD_ORDER:
+            for key in self._payload_order:
                 dtype, tail = self._layout(key)
                 shape = (count, *tail)
                 size = int(np.prod(shape)) * np.dtype(dtype).itemsize
@@ -427,8 +484,15 @@ class PreferenceDataset:
             raise RunDirectoryError(f"{path}: malformed preference record ({error})") from None
         return (count, step, session, first_index, teacher), block
 
+    @property
+    def _payload_order(self) -> tuple[str, ...]:
+        return _PAYLOAD_ORDER + (_FRAME_PAYLOAD if self.frame_shape is not None else ())
+
     def _layout(self, key: str) -> tuple[str, tuple[int, ...]]:
         length = self.segment_length
+        if key.startswith("frames_"):
+            assert self.frame_shape is not None
+            return "u1", (length, *self.frame_shape)
         if key.startswith("obs_"):
             return "<f4", (length, self.obs_dim)
         if key.startswith("act_"):
@@ -468,9 +532,10 @@ _PAYLOAD_ORDER = (
     "start_indices_2",
     "labels",
 )
+_FRAME_PAYLOAD = ("frames_1", "frames_2")  # version 2 only, after the version-1 fields
 
 
-def _read_header(f: io.BufferedReader, path: Path) -> dict[str, int]:
+def _read_header(f: io.BufferedReader, path: Path) -> dict[str, Any]:
     raw = f.read(_HEADER.size)
     if len(raw) < _HEADER.size or raw[: len(MAGIC)] != MAGIC:
         raise RunDirectoryError(
@@ -488,16 +553,23 @@ def _read_header(f: io.BufferedReader, path: Path) -> dict[str, int]:
         raise RunDirectoryError(
             f"{path} is not a reedrl preference log (format {info.get('format')!r})"
         )
-    if info.get("version") != VERSION:
+    if info.get("version") not in (VERSION, FRAMES_VERSION):
         raise RunDirectoryError(
-            f"{path}: preference log version {info.get('version')!r}; this reedrl reads {VERSION}"
+            f"{path}: preference log version {info.get('version')!r}; this reedrl reads {VERSION} and {FRAMES_VERSION}"
         )
     try:
-        return {key: int(info[key]) for key in ("obs_dim", "act_dim", "segment_length")}
+        sizes: dict[str, Any] = {key: int(info[key]) for key in ("obs_dim", "act_dim", "segment_length")}
     except (KeyError, TypeError, ValueError):
         raise RunDirectoryError(
             f"{path}: the preference log header lacks the segment sizes"
         ) from None
+    sizes["frame_shape"] = None
+    if info["version"] == FRAMES_VERSION:
+        shape = info.get("frame_shape")
+        if not isinstance(shape, list) or len(shape) != 3 or not all(isinstance(d, int) and d > 0 for d in shape):
+            raise RunDirectoryError(f"{path}: a version-2 preference log header needs frame_shape [C, H, W]")
+        sizes["frame_shape"] = tuple(shape)
+    return sizes
 
 
 def _read_record(f: io.BufferedReader, offset: int, size: int, path: Path) -> bytes | None:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reedrl.data.frames import FrameStore
 from reedrl.data.segments import Segments
 from reedrl.errors import ConfigError
 
@@ -24,12 +25,21 @@ class ReplayBuffer:
     teacher; the agent trains on ``rewards``, which PEBBLE overwrites with r_hat) and where each
     episode starts, so segments can be drawn from recent complete episodes (SPEC.md, "Query
     selection"). Episodes are contiguous modulo the capacity.
+
+    With ``frame_shape`` (a pixel reward model) it also keeps a :class:`FrameStore` in
+    :attr:`frames`, written by the same ``add`` calls so a buffer index names the same
+    transition in both: one uint8 frame per step plus one per episode end.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, capacity: int, frame_shape: tuple[int, ...] | None = None
+    ) -> None:
         if capacity <= 0:
             raise ConfigError(f"replay capacity must be positive, got {capacity}")
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
+        self.frames: FrameStore | None = (
+            FrameStore(capacity, frame_shape) if frame_shape is not None else None
+        )
         self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.actions = np.zeros((capacity, act_dim), dtype=np.float32)
@@ -54,8 +64,19 @@ class ReplayBuffer:
         next_obs: np.ndarray,
         terminated: bool,
         episode_end: bool,
+        frame: np.ndarray | None = None,
+        next_frame: np.ndarray | None = None,
     ) -> None:
-        """Store one transition; ``episode_end`` (terminated or truncated) closes the episode."""
+        """Store one transition; ``episode_end`` (terminated or truncated) closes the episode.
+
+        With a frame store: ``frame`` is the uint8 frame of ``obs`` (required) and
+        ``next_frame`` that of ``next_obs``, kept only when the episode ends here (otherwise
+        the next transition's ``frame`` is it) and then required.
+        """
+        if self.frames is not None:
+            if frame is None or (episode_end and next_frame is None):
+                raise ValueError("this buffer stores frames: add needs frame (and next_frame at an episode end)")
+            self.frames.add(frame, next_frame if episode_end else None)
         i = self.total_added % self.capacity
         self.obs[i] = obs
         self.actions[i] = action
@@ -77,15 +98,20 @@ class ReplayBuffer:
         if first_valid:
             del self._episodes[:first_valid]
 
-    def relabel(self, reward_fn: RewardFunction, chunk_size: int = 65_536) -> None:
+    def relabel(self, reward_fn: RewardFunction, chunk_size: int = 65_536, frames: bool = False) -> None:
         """Overwrite ``rewards`` of every stored transition with ``reward_fn`` (wrap included).
 
         B-Pref stops at the write index once the buffer has wrapped; we relabel all of it.
+        ``frames=True`` hands ``reward_fn`` each chunk's uint8 frames (views of the frame store,
+        not copies) instead of its states.
         """
         size = len(self)
+        if frames and self.frames is None:
+            raise ValueError("relabel(frames=True): this buffer stores no frames")
+        observations = self.frames.stored if frames and self.frames is not None else self.obs
         for start in range(0, size, chunk_size):
             stop = min(start + chunk_size, size)
-            self.rewards[start:stop] = reward_fn(self.obs[start:stop], self.actions[start:stop])
+            self.rewards[start:stop] = reward_fn(observations[start:stop], self.actions[start:stop])
 
     # ------------------------------------------------------------------ reading
     def sample_indices(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
@@ -139,6 +165,7 @@ class ReplayBuffer:
             actions=self.actions[index],
             true_rewards=self.true_rewards[index],
             start_indices=index[:, 0],
+            frames=None if self.frames is None else self.frames.frames(index),
         )
 
     def future_pairs(self, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -178,6 +205,8 @@ class ReplayBuffer:
             "episode_start": self._episode_start,
         }
         (directory / "meta.json").write_text(json.dumps(meta))
+        if self.frames is not None:
+            self.frames.save(directory / "frames")
 
     @classmethod
     def load(cls, directory: Path) -> ReplayBuffer:
@@ -189,4 +218,8 @@ class ReplayBuffer:
         buffer.total_added = meta["total_added"]
         buffer._episodes = [tuple(e) for e in meta["episodes"]]
         buffer._episode_start = meta["episode_start"]
+        if (directory / "frames").is_dir():
+            buffer.frames = FrameStore.load(directory / "frames")
+            if buffer.frames.total_added != buffer.total_added or buffer.frames.capacity != buffer.capacity:
+                raise ValueError(f"{directory}: the frame store does not match the buffer")
         return buffer

@@ -25,7 +25,9 @@ with shadows and reflections (mujoco's default), ~25 ms with ``shadows=False``.
 from __future__ import annotations
 
 import atexit
+import os
 import weakref
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -44,6 +46,30 @@ LUMA_WEIGHTS = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 """ITU-R BT.601 luma weights for R, G, B."""
 
 _CHANNELS = {dmc.SUITE: 3, metaworld_tasks.SUITE: 1}
+
+
+@dataclass(frozen=True)
+class PixelConfig:
+    """How the training env is rendered for a pixel reward model (``reward.obs=pixels``)."""
+
+    size: int = IMAGE_SIZE
+    """Frame height and width (paper App. "Train Hyper-parameters": 50x50)."""
+    shadows: bool = True
+    """Meta-World only: mujoco's default shadows and reflections (on). Off renders ~4x faster
+    on a software renderer (measured 104 -> 25 ms a frame) without those cues; the paper does
+    not say, so the default keeps the simulator's look. DMC ignores it."""
+
+    def __post_init__(self) -> None:
+        _check_size(self.size)
+
+
+def default_gl_backend() -> None:
+    """Choose headless EGL rendering (``MUJOCO_GL=egl``) unless the caller chose a backend.
+
+    Must run before dm_control or mujoco is first imported (they read ``MUJOCO_GL`` then);
+    reedrl imports them lazily, so the CLI calls this before it resolves a pixel run's task.
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 # sawyer env -> {(size, shadows): mujoco.Renderer}; weak keys so a dropped env frees its GL
 # context.

@@ -13,14 +13,24 @@ import yaml
 
 from reedrl.agents import SACConfig
 from reedrl.algorithms.config import PebbleConfig
+from reedrl.envs.pixels import PixelConfig
 from reedrl.errors import ConfigError
 from reedrl.reed.config import REEDConfig
 from reedrl.rewards import RewardModelConfig
 
 ALGORITHMS = ("sac", "pebble")
 """``sac``: SAC on the ground-truth reward (the normalised-return reference); ``pebble``: PEBBLE."""
-AUXILIARY_TASKS = ("none", "reed-distillation", "reed-contrastive")
-"""Auxiliary tasks of the reward model: none (PEBBLE), REED with either SSL objective (paper Sec. 4)."""
+AUXILIARY_TASKS = (
+    "none",
+    "reed-distillation",
+    "reed-contrastive",
+    "image-aug-distillation",
+    "image-aug-contrastive",
+)
+"""Auxiliary tasks of the reward model: none (PEBBLE), REED with either SSL objective (paper
+Sec. 4), or the image-augmentation SSL ablation with either objective (paper App. "Image Aug.
+Task Details"; needs ``reward.obs=pixels``)."""
+_AUX_TASK_NAMES = {"reed": "spr", "image-aug": "image-aug"}  # aux prefix -> reedrl.reed.task.TASKS
 
 
 @dataclass(frozen=True)
@@ -53,8 +63,11 @@ class RunConfig:
     reward: RewardModelConfig = field(default_factory=RewardModelConfig)
     pebble: PebbleConfig = field(default_factory=PebbleConfig)
     aux: str = "none"
-    """Auxiliary task of the reward model: none, reed-distillation, reed-contrastive."""
+    """Auxiliary task of the reward model: none, reed-distillation, reed-contrastive,
+    image-aug-distillation, image-aug-contrastive (the last two with ``reward.obs=pixels``)."""
     reed: REEDConfig = field(default_factory=REEDConfig)
+    pixels: PixelConfig = field(default_factory=PixelConfig)
+    """Rendering of the frames a pixel reward model sees (used with ``reward.obs=pixels``)."""
     reward_from: str | None = None
     """Reward reuse (paper App. H.2): a finished run directory whose final learned reward is
     frozen and trains this run's SAC from scratch (needs ``algo=sac``). None: ground truth."""
@@ -69,8 +82,13 @@ class RunConfig:
             raise ConfigError(f"unknown aux {self.aux!r}; valid choices: {', '.join(AUXILIARY_TASKS)}")
         if self.aux != "none" and self.algo != "pebble":
             raise ConfigError(f"aux={self.aux} needs --algo pebble (it trains the learned reward), got algo={self.algo}")
-        if self.aux.startswith("reed-") and self.reward.network != "saf":
+        if self.aux != "none" and self.reward.network != "saf":
             raise ConfigError(f"aux={self.aux} needs reward.network=saf (REED shares the SAF encoders), got {self.reward.network!r}")
+        if self.aux.startswith("image-aug-") and self.reward.obs != "pixels":
+            raise ConfigError(
+                f"aux={self.aux} needs --reward-obs pixels (reward.obs=pixels: it augments image frames), "
+                f"got reward.obs={self.reward.obs}"
+            )
         if self.reward_from is not None and self.algo != "sac":
             raise ConfigError(f"reward_from needs algo=sac (SAC trains on the frozen reward), got algo={self.algo}")
         for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every"):
@@ -86,6 +104,25 @@ class RunConfig:
     def reed_objective(self) -> str | None:
         """``distillation``/``contrastive`` when REED is on, else None."""
         return self.aux.removeprefix("reed-") if self.aux.startswith("reed-") else None
+
+    @property
+    def renders_frames(self) -> bool:
+        """Whether the training env is rendered for a pixel reward model: ``reward.obs=pixels``
+        and a learned reward (``algo=pebble``, or reward reuse). SAC on the ground truth has no
+        reward model and ignores ``reward.obs``."""
+        return self.reward.obs == "pixels" and (self.algo == "pebble" or self.reward_from is not None)
+
+    @property
+    def aux_task(self) -> str | None:
+        """The auxiliary task's name in ``reedrl.reed.task.TASKS`` (``spr``, ``image-aug``), or None."""
+        if self.aux == "none":
+            return None
+        return _AUX_TASK_NAMES[self.aux.rsplit("-", 1)[0]]
+
+    @property
+    def aux_objective(self) -> str | None:
+        """``distillation``/``contrastive`` of the auxiliary task, or None."""
+        return None if self.aux == "none" else self.aux.rsplit("-", 1)[1]
 
     @property
     def capacity(self) -> int:

@@ -4,8 +4,14 @@ Resolution order (later wins): dataclass defaults -> suite defaults -> task pres
 -> CLI flags -> ``--set key=value`` overrides. The resolved config is saved with every run.
 
 Sources: "Paper T3" = Table 3 (SAC/PPO train hyper-parameters), "Paper T4" = Table 4
-(PEBBLE/PrefPPO), "Paper T6" = Table 6 (architectures), "SPEC" = ../shared/SPEC.md
-(B-Pref values the paper leaves to its references).
+(PEBBLE/PrefPPO), "Paper T5" = Table 5 (REED training), "Paper T6" = Table 6 (architectures),
+"Paper T-ImgAug" = the appendix table "Image Augmentation hyper-parameters for the PEBBLE
+reward + SSL model", "SPEC" = ../shared/SPEC.md (B-Pref values the paper leaves to its
+references).
+
+With ``reward.obs=pixels`` the image-observation layers apply after the state ones:
+``IMAGE_REED_PRESETS`` (Paper T5/T6 image rows) and, for ``aux=image-aug-*``,
+``IMAGE_AUG_PRESET`` (Paper T-ImgAug).
 """
 
 from __future__ import annotations
@@ -121,6 +127,28 @@ REED_PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
+# Image-observation REED rows (Paper T5 "Image-space Observations"; Paper T6: comparison units
+# 128 for images, embedding sizes as for states). Walker, cheetah and quadruped share one row.
+_REED_IMAGE = {"reed.lr": 1e-4, "reed.epochs": 5, "reed.batch_size": 256, "reed.optimizer": "adam", "reed.comparison_units": 128}
+IMAGE_REED_PRESETS: dict[str, dict[str, Any]] = {
+    "dmc": {**_REED_IMAGE, "reed.k": 1},  # Paper T5 image: walker, cheetah, quadruped k = 1
+    # Paper T5 image: button press, drawer open/close, window open, door open (k = 5: "a larger
+    # value of k was important for the MetaWorld experiments", App. "Train Hyper-parameters").
+    "metaworld": {**_REED_IMAGE, "reed.k": 5},
+    "metaworld/sweep-into-v3": {"reed.batch_size": 512},  # Paper T5 image sweep into: batch 512, k 5
+}
+IMAGE_AUG_PRESET: dict[str, Any] = {
+    "reward.lr": 1e-4,  # Paper T-ImgAug, reward model: learning rate 1e-4
+    "reward.normalize_frames": True,  # Paper T-ImgAug: Normalize Images True (reward and SSL model)
+    "reed.lr": 5e-5,  # Paper T-ImgAug, SSL model: learning rate 5e-5
+    "reed.batch_size": 256,  # Paper T-ImgAug, SSL model: batch size 256
+    "reed.augmentation": "weak",  # Paper T-ImgAug: Use Strong Augmentations False
+    # Epochs (5) and the Adam optimiser come from IMAGE_REED_PRESETS: "All hyper-parameters match
+    # those specified in" the REED appendix except the table's (App. "Image Aug. Task Details").
+    # Grayscale Images False: DMC frames are RGB already; MetaWorld frames stay grayscale (the
+    # paper ran the ablation on DMC only).
+}
+
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {},
     # A few-minute CPU demo, not a result: small networks (SAC 2 x 256, batch 256), 20k steps,
@@ -156,26 +184,37 @@ def resolve_config(
     profile: str = "paper",
     overrides: dict[str, Any] | None = None,
     aux: str = "none",
+    reward_obs: str | None = None,
 ) -> RunConfig:
     """Build the run config for ``task`` from the presets, a profile and dotted overrides.
 
     Setting ``pebble.feedback`` without ``pebble.queries_per_session`` picks M from the paper's
     table for that amount, and fails naming both fields when the amount is not in the table.
+    ``reward_obs`` (``state``/``pixels``; None: ``overrides["reward.obs"]`` or ``state``)
+    selects the image-observation presets; pixels imply the SAF reward network.
     """
     name = canonical_task_name(task)
     suite = name.split("/", 1)[0]
     if profile not in PROFILES:
         raise UnknownNameError("profile", profile, PROFILES)
+    user = dict(overrides or {})
+    if reward_obs is not None:
+        user["reward.obs"] = reward_obs
+    pixels = user.get("reward.obs", "state") == "pixels"
     layers = {
         **SUITE_DEFAULTS[suite],
         **TASK_PRESETS.get(name, {}),
         **REED_PRESETS[suite],
         **REED_PRESETS.get(name, {}),
+        **(IMAGE_REED_PRESETS.get(suite, {}) if pixels else {}),
+        **(IMAGE_REED_PRESETS.get(name, {}) if pixels else {}),
+        **(IMAGE_AUG_PRESET if pixels and aux.startswith("image-aug-") else {}),
         **PROFILES[profile],
     }
-    if aux.startswith("reed-"):
-        layers["reward.network"] = "saf"  # REED shares the SAF network's encoders (paper Sec. 4)
-    user = dict(overrides or {})
+    if aux != "none" or pixels:
+        # REED and the image-aug ablation share the SAF network's encoders (paper Sec. 4, App.
+        # "Image Aug. Task Details"); frames need its separate (conv) state encoder.
+        layers["reward.network"] = "saf"
     if "pebble.feedback" in user and "pebble.queries_per_session" not in user:
         user["pebble.queries_per_session"] = _queries_for(suite, user["pebble.feedback"])
     base = RunConfig(task=name, algo="sac").to_dict()

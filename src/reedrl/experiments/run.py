@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from pathlib import Path
@@ -15,6 +16,7 @@ from reedrl.algorithms.pebble import LoopComponents, LoopState, PebbleLoop
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
+from reedrl.envs import pixels as pixel_envs
 from reedrl.errors import RunDirectoryError
 from reedrl.experiments.config import RunConfig
 from reedrl.experiments.logger import RunLogger
@@ -34,6 +36,9 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
     device = resolve_device(config.device)
     if config.threads:
         torch.set_num_threads(config.threads)
+    pixels = config.renders_frames
+    if pixels:
+        pixel_envs.default_gl_backend()  # no effect once dm_control/mujoco are imported
     # Same construction seed for both: it fixes what the task is (a MetaWorld env's goal);
     # the episodes differ through their reset seeds.
     env_seed = derive_seed(config.seed, "env")
@@ -41,21 +46,27 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
     eval_env = make_env(config.task, seed=env_seed, episode_length=config.episode_length)
     obs_dim = int(env.observation_space.shape[0])
     act_dim = int(env.action_space.shape[0])
+    # A pixel reward model sees frames of the training env; the policy still acts on state.
+    frames = pixel_envs.frame_shape(config.task, config.pixels.size) if pixels else None
     agent = SACAgent(obs_dim, act_dim, config.sac, device=device, generator=torch_generator(config.seed, "sac", device=device))
     parts = LoopComponents(
         config=config,
         env=env,
         eval_env=eval_env,
         agent=agent,
-        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity),
+        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, frame_shape=frames),
         device=device,
         rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
     )
+    if pixels:
+        parts.render_frame = functools.partial(
+            pixel_envs.render_frame, size=config.pixels.size, shadows=config.pixels.shadows
+        )
     if config.algo == "pebble":
         pebble = config.pebble
         parts.entropy = StateEntropyReward(k=5, device=device)
         parts.reward_model = RewardEnsemble(
-            obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
+            frames or obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
         )
         parts.reward_trainer = PreferenceRewardTrainer(parts.reward_model, config.reward, rng=numpy_generator(config.seed, "reward-trainer"))
         parts.teacher = make_teacher(
@@ -66,16 +77,22 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
             **pebble.teacher_overrides,
         )
         parts.sampler = make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
-        if config.reed_objective is not None:
+        if config.aux_task is not None:
             from reedrl.reed.task import REEDHook
 
+            assert config.aux_objective is not None
             parts.hooks.append(
-                REEDHook(config.reed, config.reed_objective, parts.reward_model, torch_generator(config.seed, "reed", device=device))
+                REEDHook(
+                    config.reed, config.aux_objective, parts.reward_model, torch_generator(config.seed, "reed", device=device),
+                    task=config.aux_task,
+                )
             )
         if resume and run_dir.preferences_path.exists():
             parts.preferences = PreferenceDataset.open(run_dir.preferences_path)
         else:
-            parts.preferences = PreferenceDataset.create(run_dir.preferences_path, obs_dim, act_dim, pebble.segment_length)
+            parts.preferences = PreferenceDataset.create(
+                run_dir.preferences_path, obs_dim, act_dim, pebble.segment_length, frame_shape=frames
+            )
     return parts
 
 
@@ -226,6 +243,8 @@ def new_run(config: RunConfig, out: Path, name: str | None = None) -> RunDirecto
 def check_components(config: RunConfig) -> None:
     """Fail (before anything is written) on names or values the components would reject."""
     resolve_device(config.device)
+    if config.renders_frames:
+        pixel_envs.frame_shape(config.task, config.pixels.size)  # suites without frames (toy) fail here
     if config.algo == "pebble":
         pebble = config.pebble
         episode_length = make_env(config.task, seed=0, episode_length=config.episode_length).episode_length

@@ -25,8 +25,17 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("task", nargs="?", help="task, e.g. walker-walk, dmc/cheetah-run, metaworld/button-press-v3")
     train.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR from its last checkpoint")
     train.add_argument("--algo", default="pebble", help="sac (ground-truth reward) or pebble (default)")
-    train.add_argument("--aux", default="none", help="reward auxiliary task: none, reed-distillation, reed-contrastive")
-    train.add_argument("--reward-net", help="reward network: base (PEBBLE) or saf (the SAF ablation; REED implies saf)")
+    train.add_argument(
+        "--aux", default="none",
+        help="reward auxiliary task: none, reed-distillation, reed-contrastive (REED, paper Sec. 4), "
+        "image-aug-distillation, image-aug-contrastive (the image-augmentation SSL ablation; needs --reward-obs pixels)",
+    )
+    train.add_argument("--reward-net", help="reward network: base (PEBBLE) or saf (the SAF ablation; REED and pixels imply saf)")
+    train.add_argument(
+        "--reward-obs",
+        help="what the reward model observes: state (default) or pixels (50x50 frames rendered off-screen, "
+        "RGB for DMC, grayscale for MetaWorld; the policy still acts on state; MUJOCO_GL defaults to egl)",
+    )
     train.add_argument("--profile", default="paper", help="preset bundle: paper (default) or demo (a few CPU minutes)")
     train.add_argument("--teacher", help="synthetic teacher: oracle, mistake, noisy, skip, myopic, equal")
     train.add_argument("--sampler", help="query sampler: uniform, disagreement, entropy, kcenter, ...")
@@ -52,6 +61,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from reedrl.envs.pixels import default_gl_backend
     from reedrl.experiments.config import parse_override
     from reedrl.experiments.presets import resolve_config
     from reedrl.experiments.run import check_components, new_run, train
@@ -64,18 +74,24 @@ def _train(args: argparse.Namespace) -> int:
         if (run_dir.path / "summary.json").is_file():
             print(f"run {run_dir.path} has already finished; results in {run_dir.path}")
             return 0
+        if run_dir.config.renders_frames:
+            default_gl_backend()
         summary = train(run_dir, resume=True, progress=not args.no_progress)
         _report(run_dir.path, summary)
         return 0
     if not args.task:
         raise ReedrlError("train needs a TASK (see `reedrl tasks`) or --resume RUN_DIR")
     overrides: dict[str, Any] = {}
-    for flag, key in (("reward_net", "reward.network"), ("teacher", "pebble.teacher"), ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"),
-                      ("steps", "steps"), ("device", "device")):
+    for flag, key in (("reward_net", "reward.network"), ("reward_obs", "reward.obs"), ("teacher", "pebble.teacher"),
+                      ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"), ("steps", "steps"), ("device", "device")):
         if getattr(args, flag) is not None:
             overrides[key] = getattr(args, flag)
     overrides["seed"] = args.seed
     overrides.update(dict(parse_override(text) for text in args.overrides))
+    if overrides.get("reward.obs") == "pixels":
+        # Before the task name is resolved: that imports dm_control/mujoco, which fix their
+        # OpenGL backend on import.
+        default_gl_backend()
     config = resolve_config(args.task, algo=args.algo, profile=args.profile, overrides=overrides, aux=args.aux)
     check_components(config)
     if args.print_config:

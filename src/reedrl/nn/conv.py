@@ -4,6 +4,11 @@ Per member, the REED paper's image state encoder (``build_spr_network`` listing,
 same as the SSL image-augmentation network's): 3 x (Conv2d 3x3 stride 1, ReLU, MaxPool2d 2),
 flatten, Linear(conv_out, embed), LeakyReLU(0.01). The E members' channels are stacked and the
 convolutions grouped (``groups=E``), so member e only ever sees its own channels.
+
+Optional input normalisation ``(x - mean) / std`` per channel after the [0, 1] scaling: the
+image-augmentation ablation's reward model normalises its frames with the ImageNet statistics
+(paper table "Image Augmentation hyper-parameters": Normalize Images True), REED does not
+(pixels "scaled to the range [0.0, 1.0]", paper App. "Train Hyper-parameters").
 """
 
 from __future__ import annotations
@@ -21,6 +26,25 @@ _POOL = 2  # listing: nn.MaxPool2d(2, 2)
 _NUM_CONV = 3  # listing: three conv blocks
 _LEAKY_SLOPE = 1e-2  # listing: nn.LeakyReLU(negative_slope=1e-2)
 
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+"""Paper table "Data Augmentation hyper-parameters": Normalization mu (RGB)."""
+IMAGENET_STD = (0.229, 0.224, 0.225)
+"""Paper table "Data Augmentation hyper-parameters": Normalization sigma (RGB)."""
+
+
+def imagenet_normalization(channels: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """``(mean, std)`` per channel: ImageNet's for RGB; for one (grayscale) channel their
+    BT.601 luma-weighted averages (ours: the paper normalised RGB frames only)."""
+    if channels == 3:
+        return IMAGENET_MEAN, IMAGENET_STD
+    if channels == 1:
+        weights = (0.299, 0.587, 0.114)
+        return (
+            (sum(w * m for w, m in zip(weights, IMAGENET_MEAN, strict=True)),),
+            (sum(w * s for w, s in zip(weights, IMAGENET_STD, strict=True)),),
+        )
+    raise ConfigError(f"frame normalisation needs 1 or 3 channels, got {channels}")
+
 
 def conv_output_size(image_size: int, num_layers: int = _NUM_CONV) -> int:
     """Side of the feature map after ``num_layers`` (valid 3x3 conv, 2x2 floor pool): 50 -> 4."""
@@ -34,9 +58,12 @@ class EnsembleConvEncoder(nn.Module):
     """``num_members`` conv encoders of square frames ``(in_channels, image_size, image_size)``.
 
     Input ``(E, N, C, H, W)`` (one batch per member) or ``(N, C, H, W)`` (shared by all members),
-    uint8 (scaled to [0, 1] here) or float (used as given) -> output ``(E, N, embed_size)``.
-    Each member is initialised like ``nn.Conv2d`` / ``nn.Linear`` (uniform +-1/sqrt(fan_in)),
-    from ``generator``.
+    uint8 (scaled to [0, 1] here, on the input's device) or float in [0, 1] (used as given)
+    -> output ``(E, N, embed_size)``. ``normalize=(mean, std)`` (one value per channel) then
+    standardises the [0, 1] input. Each member is initialised like ``nn.Conv2d`` /
+    ``nn.Linear`` (uniform +-1/sqrt(fan_in)) from ``generator``; ``generator=None`` leaves the
+    weights uninitialised, for an owner that builds on the meta device and calls
+    :meth:`reset_parameters` itself (``reedrl.rewards.make_reward_network``).
     """
 
     def __init__(
@@ -47,7 +74,8 @@ class EnsembleConvEncoder(nn.Module):
         embed_size: int,
         image_size: int = 50,
         *,
-        generator: torch.Generator,
+        generator: torch.Generator | None,
+        normalize: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
     ) -> None:
         super().__init__()
         for field, value in (
@@ -79,7 +107,17 @@ class EnsembleConvEncoder(nn.Module):
         # Same layout as EnsembleLinear, (E, in, out) and (E, 1, out), for one baddbmm.
         self.linear_weight = nn.Parameter(torch.empty(num_members, self.conv_out_size, embed_size))
         self.linear_bias = nn.Parameter(torch.empty(num_members, 1, embed_size))
-        self.reset_parameters(generator)
+        if normalize is not None:
+            mean, std = (tuple(float(v) for v in values) for values in normalize)
+            if len(mean) != in_channels or len(std) != in_channels or min(std) <= 0:
+                raise ConfigError(
+                    f"normalize: need {in_channels} means and {in_channels} positive stds, got {normalize}"
+                )
+            normalize = (mean, std)
+        # Python floats, not buffers: nothing to initialise after a meta-device build.
+        self.normalize = normalize
+        if generator is not None:
+            self.reset_parameters(generator)
 
     @torch.no_grad()
     def reset_parameters(self, generator: torch.Generator) -> None:
@@ -108,6 +146,9 @@ class EnsembleConvEncoder(nn.Module):
         if tuple(frames.shape[-3:]) != shape:
             raise ValueError(f"frames must end in {shape}, got {tuple(frames.shape)}")
         x = frames.float() / 255.0 if frames.dtype == torch.uint8 else frames.float()
+        if self.normalize is not None:
+            mean, std = (torch.tensor(v, dtype=x.dtype, device=x.device) for v in self.normalize)
+            x = (x - mean[:, None, None]) / std[:, None, None]
         num = x.shape[-4]
         if shared:
             # Every member sees the same input: one ungrouped conv to all E*hidden outputs is
@@ -129,7 +170,7 @@ class EnsembleConvEncoder(nn.Module):
         return (
             f"members={self.num_members}, in_channels={self.in_channels}, "
             f"hidden_channels={self.hidden_channels}, embed={self.embed_size}, "
-            f"image_size={self.image_size}"
+            f"image_size={self.image_size}, normalize={self.normalize is not None}"
         )
 
 

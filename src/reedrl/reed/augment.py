@@ -45,14 +45,11 @@ import torch
 import torch.nn.functional as F
 
 from reedrl.errors import ConfigError
+from reedrl.nn.conv import IMAGENET_MEAN, IMAGENET_STD
 
 LUMA_WEIGHTS = (0.299, 0.587, 0.114)
 """ITU-R BT.601 luma, as ``reedrl.envs.pixels`` and torchvision's ``rgb_to_grayscale``."""
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-"""Paper table "Data Augmentation hyper-parameters": Normalization mu."""
-IMAGENET_STD = (0.229, 0.224, 0.225)
-"""Paper table "Data Augmentation hyper-parameters": Normalization sigma."""
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ from reedrl.errors import ConfigError
 
 OBJECTIVES = ("distillation", "contrastive")
 OPTIMIZERS = ("sgd", "adam")
+AUGMENTATIONS = ("weak", "strong")
 
 
 @dataclass(frozen=True)
@@ -15,8 +16,12 @@ class REEDConfig:
     """REED trains the SPR task on every buffered (s, a, s_{t+k}) before a reward update.
 
     Defaults are the paper's walker row of Table 5 (state observations); the presets set the
-    other tasks' rows. The objective is chosen by the run's ``aux`` (``reed-distillation``:
-    SimSiam -cos with a prediction head; ``reed-contrastive``: SimCLR NT-Xent).
+    other tasks' rows (and the image-observation rows for ``reward.obs=pixels``). The objective
+    is chosen by the run's ``aux`` (``reed-distillation``: SimSiam -cos with a prediction head;
+    ``reed-contrastive``: SimCLR NT-Xent). The image-augmentation ablation
+    (``aux=image-aug-*``) runs on the same schedule with these settings too (paper App. "Image
+    Aug. Task Details": "the same as PEBBLE + REED"); ``augmentation`` and ``augment_online``
+    are its own.
     """
 
     epochs: int = 20
@@ -41,11 +46,27 @@ class REEDConfig:
     """Freeze the shared encoders and trunk during preference training (an option, not the paper's)."""
     max_transitions: int | None = None
     """Use at most this many (most recent) transitions per REED update (None: all, the paper)."""
+    comparison_hidden: int = 256
+    """Image observations only: hidden width of the BatchNorm/MLP/LayerNorm projector and
+    predictor (listing ``consistency_comparison_hidden_size``; the paper gives no value, 256 is
+    ml-reed's default and the trunk width)."""
+    augmentation: str = "weak"
+    """Image-augmentation ablation: ``weak`` or ``strong`` set of the paper's table "Data
+    Augmentation hyper-parameters" (table "Image Augmentation hyper-parameters": Use Strong
+    Augmentations False)."""
+    augment_online: bool = False
+    """Image-augmentation ablation: also augment the online view. False is the paper's listing
+    (``ssl_forward``: the raw frame predicts its augmented view); True draws two independent
+    augmentations of the frame (SimSiam's usual two views)."""
 
     def __post_init__(self) -> None:
         if self.optimizer not in OPTIMIZERS:
             raise ConfigError(f"reed.optimizer: {self.optimizer!r}; valid choices: {', '.join(OPTIMIZERS)}")
-        for name in ("epochs", "batch_size", "k", "comparison_units", "every_n_updates"):
+        if self.augmentation not in AUGMENTATIONS:
+            raise ConfigError(
+                f"reed.augmentation: {self.augmentation!r}; valid choices: {', '.join(AUGMENTATIONS)}"
+            )
+        for name in ("epochs", "batch_size", "k", "comparison_units", "every_n_updates", "comparison_hidden"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"reed.{name} must be >= 1, got {getattr(self, name)}")
         if not self.temperature > 0:

@@ -46,7 +46,8 @@ def collapse_metrics(
 ) -> dict[str, float]:
     """``reed/embedding_std`` and ``reed/consecutive_cosine`` of the SAF state encoder, no grad.
 
-    obs, next_obs ``(N, obs_dim)`` (shown to every member) or ``(E, N, obs_dim)``.
+    obs, next_obs ``(N, obs_dim)`` (shown to every member) or ``(E, N, obs_dim)``; with the
+    conv state encoder, frames ``(N, C, H, W)`` or ``(E, N, C, H, W)``.
     """
     num = network.num_members
     with torch.no_grad():

@@ -1,22 +1,39 @@
-"""The SPR heads theta and the SPR forward pass (paper Sec. 4.1, listings
-``build_spr_network`` / ``spr_forward``), for state observations, batched over members.
+"""The SPR heads theta, the SPR forward pass (paper Sec. 4.1, listings ``build_spr_network``
+/ ``spr_forward``) and the SPR task the REED schedule trains, for state and image
+observations, batched over members.
 
 One SPR network per reward member (SPEC.md "REED"): member e's heads read member e's
 state-action embedding z_sa from the shared :class:`~reedrl.rewards.saf.SAFRewardNetwork`.
 
     y_hat = h_pre(h_pro(g_d(z_sa(s_t, a_t))))     (h_pre only with the prediction head)
     y     = sg(h_pro(f_s(s_{t+1})))               same online f_s and h_pro, no EMA target
+
+With image observations s_t is the frame of step t (paper Sec. 5, App. "Train
+Hyper-parameters"): f_s is the conv encoder and h_pro, h_pre the listing's
+BatchNorm/MLP/LayerNorm stacks (:class:`ImageSPRHeads`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
+import numpy as np
 import torch
 from torch import nn
 
+from reedrl.data.replay import ReplayBuffer
 from reedrl.errors import ConfigError
 from reedrl.nn import EnsembleLinear
-from reedrl.rewards.ensemble import reset_ensemble_linear_
+from reedrl.reed.config import REEDConfig
+from reedrl.reed.diagnostics import collapse_metrics
+from reedrl.reed.sources import BatchSource, DeviceRows, GatheredRows
+from reedrl.rewards.ensemble import RewardEnsemble, reset_ensemble_linear_
 from reedrl.rewards.saf import SAFRewardNetwork
+
+HOLDOUT_EVAL_LIMIT = 8192
+"""Held-out transitions scored per update, state observations (the metric needs no more)."""
+IMAGE_HOLDOUT_EVAL_LIMIT = 1024
+"""Held-out transitions scored per update, frames (each costs a conv forward), in batches."""
 
 
 class SPRHeads(nn.Module):
@@ -147,38 +164,15 @@ class ImageSPRHeads(nn.Module):
         self.num_members = num_members
         with torch.device("meta"):
             self.next_state_predictor = EnsembleLinear(num_members, hidden_units, state_embed_size)
-            self.projector = nn.Sequential(
-                MemberBatchNorm(num_members, state_embed_size),
-                nn.ReLU(),
-                EnsembleLinear(num_members, state_embed_size, comparison_hidden),
-                nn.ReLU(),
-                EnsembleLinear(num_members, comparison_hidden, comparison_units),
-                MemberLayerNorm(num_members, comparison_units),
-            )
+            self.projector = image_projector(num_members, state_embed_size, comparison_hidden, comparison_units)
             self.predictor: nn.Module | None = (
-                nn.Sequential(
-                    nn.ReLU(),
-                    EnsembleLinear(num_members, comparison_units, comparison_hidden),
-                    nn.ReLU(),
-                    EnsembleLinear(num_members, comparison_hidden, comparison_units),
-                    MemberLayerNorm(num_members, comparison_units),
-                )
-                if prediction_head
-                else None
+                image_predictor(num_members, comparison_units, comparison_hidden) if prediction_head else None
             )
         self.to_empty(device=generator.device)
         self.reset_parameters(generator)
 
     def reset_parameters(self, generator: torch.Generator) -> None:
-        for module in self.modules():
-            if isinstance(module, EnsembleLinear):
-                reset_ensemble_linear_(module, generator)
-            elif isinstance(module, MemberLayerNorm):
-                nn.init.ones_(module.weight)
-                nn.init.zeros_(module.bias)
-            elif isinstance(module, MemberBatchNorm):
-                module.norm.reset_parameters()
-                module.norm.reset_running_stats()
+        reset_image_heads_(self, generator)
 
     def predict(self, state_action: torch.Tensor) -> torch.Tensor:
         """y_hat: z_sa ``(E, N, hidden)`` -> ``(E, N, comparison_units)``."""
@@ -188,6 +182,45 @@ class ImageSPRHeads(nn.Module):
     def project(self, state_embed: torch.Tensor) -> torch.Tensor:
         """h_pro: z_s ``(E, N, state_embed)`` -> ``(E, N, comparison_units)``."""
         return self.projector(state_embed)
+
+
+def image_projector(num_members: int, embed_size: int, hidden: int, units: int) -> nn.Sequential:
+    """The listing's image h_pro (MOSAIC's projector): BatchNorm1d, ReLU, Linear, ReLU, Linear,
+    LayerNorm, per member: ``(E, N, embed_size) -> (E, N, units)``. Uninitialised: see
+    :func:`reset_image_heads_`."""
+    return nn.Sequential(
+        MemberBatchNorm(num_members, embed_size),
+        nn.ReLU(),
+        EnsembleLinear(num_members, embed_size, hidden),
+        nn.ReLU(),
+        EnsembleLinear(num_members, hidden, units),
+        MemberLayerNorm(num_members, units),
+    )
+
+
+def image_predictor(num_members: int, units: int, hidden: int) -> nn.Sequential:
+    """The listing's image h_pre: ReLU, Linear, ReLU, Linear, LayerNorm: ``(E, N, units) -> same``."""
+    return nn.Sequential(
+        nn.ReLU(),
+        EnsembleLinear(num_members, units, hidden),
+        nn.ReLU(),
+        EnsembleLinear(num_members, hidden, units),
+        MemberLayerNorm(num_members, units),
+    )
+
+
+def reset_image_heads_(heads: nn.Module, generator: torch.Generator) -> None:
+    """Initialise every layer of ``heads`` in registration order: linear layers from
+    ``generator`` (nn.Linear's law), norms to their identity affine and fresh statistics."""
+    for module in heads.modules():
+        if isinstance(module, EnsembleLinear):
+            reset_ensemble_linear_(module, generator)
+        elif isinstance(module, MemberLayerNorm):
+            nn.init.ones_(module.weight)
+            nn.init.zeros_(module.bias)
+        elif isinstance(module, MemberBatchNorm):
+            module.norm.reset_parameters()
+            module.norm.reset_running_stats()
 
 
 def spr_forward(
@@ -201,15 +234,17 @@ def spr_forward(
 
     obs ``(N, obs_dim)`` or ``(E, N, obs_dim)``, actions ``(N, act_dim)`` or ``(E, N, act_dim)``,
     next_obs like obs (for k-step REED: s_{t+k}). 2-D inputs are shown to every member.
+    With the conv state encoder obs and next_obs are frames ``(N, C, H, W)`` (shared, passed
+    as they are: the encoder's first conv serves all members at once) or ``(E, N, C, H, W)``.
     ``target`` is computed under ``no_grad`` with the online state encoder and projector.
     """
     num = network.num_members
     if heads.num_members != num:
         raise ConfigError(f"reed: SPR heads have {heads.num_members} members, the network {num}")
-    obs, actions, next_obs = (_members(x, num, name) for x, name in (
-        (obs, "obs"), (actions, "actions"), (next_obs, "next_obs")
-    ))
-    if not (obs.shape[1] == actions.shape[1] == next_obs.shape[1]):
+    actions = _members(actions, num, "actions")
+    if obs.dim() < 4:  # states; frames go to the conv encoder as given
+        obs, next_obs = _members(obs, num, "obs"), _members(next_obs, num, "next_obs")
+    if not (_rows(obs) == actions.shape[1] == _rows(next_obs)):
         raise ConfigError(
             f"obs/actions/next_obs: batch sizes differ, {tuple(obs.shape)}, "
             f"{tuple(actions.shape)}, {tuple(next_obs.shape)}"
@@ -221,9 +256,90 @@ def spr_forward(
     return pred, target
 
 
+def _rows(x: torch.Tensor) -> int:
+    """Batch size of states ``(E, N, d)`` or frames ``(N, C, H, W)`` / ``(E, N, C, H, W)``."""
+    return int(x.shape[0] if x.dim() == 4 else x.shape[1])
+
+
 def _members(x: torch.Tensor, num: int, name: str) -> torch.Tensor:
     if x.dim() == 2:
         return x.unsqueeze(0).expand(num, -1, -1)
     if x.dim() != 3 or x.shape[0] != num:
         raise ConfigError(f"{name}: expected (N, d) or ({num}, N, d), got {tuple(x.shape)}")
     return x
+
+
+class SPRTask:
+    """REED's task for the schedule in :mod:`reedrl.reed.task`: SPR on every buffered
+    ``(s_t, a_t, s_{t+k})`` (paper Alg. 1), sharing f_s, f_a and f_sa with the reward members.
+
+    State observations use :class:`SPRHeads` and :class:`DeviceRows`; a pixel reward model
+    (``reward.obs=pixels``) uses :class:`ImageSPRHeads` on ``(frame_t, a_t, frame_{t+k})``
+    gathered per batch from the buffer's frame store.
+    """
+
+    prefix = "reed"
+
+    def __init__(
+        self, config: REEDConfig, objective: str, reward_model: RewardEnsemble, generator: torch.Generator
+    ) -> None:
+        self.config, self.frames = config, reward_model.observes_frames
+        distillation = objective == "distillation"
+        if self.frames:
+            self.heads: SPRHeads | ImageSPRHeads = ImageSPRHeads(
+                reward_model.num_members,
+                reward_model.config.hidden_units,
+                reward_model.config.state_embed_size,
+                prediction_head=distillation,
+                generator=generator,
+                comparison_units=config.comparison_units,
+                comparison_hidden=config.comparison_hidden,
+            ).to(reward_model.device)
+        else:
+            self.heads = SPRHeads(
+                reward_model.num_members,
+                reward_model.config.hidden_units,
+                reward_model.config.state_embed_size,
+                config.comparison_units,
+                prediction_head=distillation,
+                generator=generator,
+            ).to(reward_model.device)
+        self.generator: torch.Generator | None = None  # nothing random after construction
+        self.holdout_limit = IMAGE_HOLDOUT_EVAL_LIMIT if self.frames else HOLDOUT_EVAL_LIMIT
+        self.holdout_batch: int | None = config.batch_size if self.frames else None
+
+    def shared_parameters(self, network: SAFRewardNetwork) -> Iterator[nn.Parameter]:
+        """psi_s, psi_a, psi_sa: what SPR trains in the reward network (paper Sec. 4.1)."""
+        yield from network.shared_parameters()
+
+    def source(self, buffer: ReplayBuffer, device: torch.device) -> BatchSource:
+        """Rows ``(obs or frame_t, a_t, next obs or frame_{t+k})`` of the buffer, at most
+        ``config.max_transitions`` of the most recent."""
+        index, target_index = buffer.future_pairs(self.config.k)
+        if self.frames:
+            frames = buffer.frames
+            if frames is None:
+                raise ConfigError("reward.obs=pixels: REED needs a replay buffer that stores frames")
+            # The newest transition's next frame is rendered but not stored until the next add.
+            known = frames.next_frame_known(target_index)
+            index, target_index = index[known], target_index[known]
+        limit = self.config.max_transitions
+        if limit is not None and len(index) > limit:
+            index, target_index = index[-limit:], target_index[-limit:]
+        if not self.frames:
+            return DeviceRows((buffer.obs[index], buffer.actions[index], buffer.next_obs[target_index]), device)
+        store = buffer.frames
+        assert store is not None
+
+        def gather(rows: np.ndarray) -> tuple[np.ndarray, ...]:
+            return (store.frames(index[rows]), buffer.actions[index[rows]], store.next_frames(target_index[rows]))
+
+        return GatheredRows(gather, len(index), device)
+
+    def forward(self, network: SAFRewardNetwork, batch: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+        obs, actions, next_obs = batch
+        return spr_forward(network, self.heads, obs, actions, next_obs)
+
+    def diagnostics(self, network: SAFRewardNetwork, batch: tuple[torch.Tensor, ...]) -> dict[str, float]:
+        obs, _, next_obs = batch
+        return collapse_metrics(network, obs, next_obs)

@@ -1,35 +1,88 @@
-"""The REED schedule: train the SPR task on the replay buffer before reward updates.
+"""The REED schedule: train a self-supervised task on the replay buffer before reward updates.
 
 Paper Alg. 1: every feedback session, before queries are selected, the SPR network (which
 shares the state encoder, action encoder and state-action trunk with each reward member) is
 trained on all buffered (s_t, a_t, s_{t+k}); the reward members then train on preferences
 from those shared modules. The modules are shared objects, so nothing is copied.
+
+The schedule is the same for every task (paper App. "Image Aug. Task Details": the ablation
+"is the same as PEBBLE + REED ... except" for the task), so the task is a part of the hook,
+chosen by name from :data:`TASKS`:
+
+- ``spr``: REED's temporal-consistency task (:class:`reedrl.reed.spr.SPRTask`), on states or
+  frames;
+- ``image-aug``: the image-augmentation ablation (:class:`reedrl.reed.image_aug.ImageAugTask`).
 """
 
 from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Callable, Iterator
+from typing import Protocol
 
-import numpy as np
 import torch
+from torch import nn
 
 from reedrl.algorithms.hooks import LoopHook, SessionContext
+from reedrl.data.replay import ReplayBuffer
+from reedrl.errors import lookup
 from reedrl.reed.config import OBJECTIVES, REEDConfig
-from reedrl.reed.diagnostics import collapse_metrics
+from reedrl.reed.image_aug import ImageAugTask
 from reedrl.reed.losses import contrastive_loss, distillation_loss
-from reedrl.reed.spr import SPRHeads, spr_forward
+from reedrl.reed.sources import BatchSource
+from reedrl.reed.spr import HOLDOUT_EVAL_LIMIT, SPRTask
 from reedrl.rewards import RewardEnsemble
+from reedrl.rewards.saf import SAFRewardNetwork
 
-HOLDOUT_EVAL_LIMIT = 8192
-"""Held-out transitions scored per update (the metric needs no more)."""
+__all__ = ["HOLDOUT_EVAL_LIMIT", "TASKS", "AuxiliaryTask", "REEDHook"]
+
+
+class AuxiliaryTask(Protocol):
+    """A self-supervised task on buffered data that shares modules with the reward network.
+
+    Attributes: ``prefix`` (metric namespace, e.g. ``reed``), ``heads`` (its own trained
+    modules), ``generator`` (a torch generator it draws from while training, checkpointed by
+    the hook; None if it draws nothing), ``holdout_limit`` (held-out rows scored per update)
+    and ``holdout_batch`` (rows per held-out forward; None: all at once).
+    """
+
+    prefix: str
+    heads: nn.Module
+    generator: torch.Generator | None
+    holdout_limit: int
+    holdout_batch: int | None
+
+    def shared_parameters(self, network: SAFRewardNetwork) -> Iterator[nn.Parameter]:
+        """The reward network's parameters this task trains."""
+
+    def source(self, buffer: ReplayBuffer, device: torch.device) -> BatchSource:
+        """This update's dataset: rows of the buffer."""
+
+    def forward(self, network: SAFRewardNetwork, batch: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(pred, target) ``(E, N, D)`` of a batch; target without gradient."""
+
+    def diagnostics(self, network: SAFRewardNetwork, batch: tuple[torch.Tensor, ...]) -> dict[str, float]:
+        """Representation diagnostics on a held-out batch (no gradient)."""
+
+
+TaskFactory = Callable[[REEDConfig, str, RewardEnsemble, torch.Generator], AuxiliaryTask]
+TASKS: dict[str, TaskFactory] = {"spr": SPRTask, "image-aug": ImageAugTask}
+"""Auxiliary tasks by name: ``factory(config, objective, reward_model, generator)``."""
 
 
 class REEDHook(LoopHook):
-    """Plugs REED into the PEBBLE loop through :meth:`before_reward_update`."""
+    """Plugs a self-supervised task (REED's SPR by default) into the PEBBLE loop through
+    :meth:`before_reward_update`, on the schedule of ``config`` (epochs, batch, optimiser,
+    every n-th update, held-out split, optional frozen encoder)."""
 
     def __init__(
-        self, config: REEDConfig, objective: str, reward_model: RewardEnsemble, generator: torch.Generator
+        self,
+        config: REEDConfig,
+        objective: str,
+        reward_model: RewardEnsemble,
+        generator: torch.Generator,
+        task: str = "spr",
     ) -> None:
         if objective not in OBJECTIVES:
             raise ValueError(f"REED objective {objective!r}; valid choices: {', '.join(OBJECTIVES)}")
@@ -38,15 +91,9 @@ class REEDHook(LoopHook):
             raise TypeError("REED needs the SAF reward network (reward.network=saf)")
         self.config, self.objective, self.reward_model, self.network = config, objective, reward_model, network
         self.device = reward_model.device
-        self.heads = SPRHeads(
-            reward_model.num_members,
-            reward_model.config.hidden_units,
-            reward_model.config.state_embed_size,
-            config.comparison_units,
-            prediction_head=objective == "distillation",
-            generator=generator,
-        ).to(self.device)
-        params = [*network.shared_parameters(), *self.heads.parameters()]
+        self.task: AuxiliaryTask = lookup(TASKS, "auxiliary task", task)(config, objective, reward_model, generator)
+        self.heads = self.task.heads
+        params = [*self.task.shared_parameters(network), *self.heads.parameters()]
         if config.optimizer == "sgd":
             self.optimizer: torch.optim.Optimizer = torch.optim.SGD(params, lr=config.lr)
         else:
@@ -59,47 +106,36 @@ class REEDHook(LoopHook):
         return contrastive_loss(pred, target, temperature=self.config.temperature)
 
     def _set_shared_trainable(self, trainable: bool) -> None:
-        for param in self.network.shared_parameters():
+        for param in self.task.shared_parameters(self.network):
             param.requires_grad_(trainable)
 
     def before_reward_update(self, context: SessionContext) -> dict[str, float]:
-        cfg = self.config
+        cfg, task = self.config, self.task
         self.updates += 1
         if (self.updates - 1) % cfg.every_n_updates:
             return {}
         started = time.perf_counter()
         self._set_shared_trainable(True)
-        buffer, rng = context.buffer, context.rng
-        index, target_index = buffer.future_pairs(cfg.k)
-        if cfg.max_transitions is not None and len(index) > cfg.max_transitions:
-            index, target_index = index[-cfg.max_transitions :], target_index[-cfg.max_transitions :]
-        order = rng.permutation(len(index))
+        rng = context.rng
+        # The dataset; on states it is gathered onto the device once, and each epoch permutes
+        # it with one index_select per array, so a step only slices (the paper's batch of 12
+        # makes per-step overhead dominant). Frames are gathered per batch.
+        source = task.source(context.buffer, self.device)
+        order = rng.permutation(len(source))
         num_holdout = int(round(cfg.holdout_fraction * len(order)))
         holdout, train = order[:num_holdout], order[num_holdout:]
-
-        def t(x: np.ndarray) -> torch.Tensor:
-            return torch.as_tensor(x, device=self.device)
-
-        # Gather the SPR dataset once; each epoch permutes it with one index_select per array,
-        # so a step only slices (the paper's batch of 12 makes per-step overhead dominant).
-        data = (t(buffer.obs[index]), t(buffer.actions[index]), t(buffer.next_obs[target_index]))
-
-        def rows_of(rows: np.ndarray) -> tuple[torch.Tensor, ...]:
-            picked = torch.as_tensor(rows, device=self.device)
-            return tuple(x.index_select(0, picked) for x in data)
 
         self.network.train()
         self.heads.train()
         train_loss = torch.zeros((), device=self.device)
         steps = 0
         for _ in range(cfg.epochs):
-            epoch = rows_of(train[rng.permutation(len(train))])
+            epoch = source.epoch(train[rng.permutation(len(train))])
             epoch_loss = torch.zeros((), device=self.device)
             epoch_steps = 0
             # A batch of one cannot be contrasted: a trailing batch smaller than 2 is dropped.
             for start in range(0, len(train) - 1, cfg.batch_size):
-                batch = tuple(x[start : start + cfg.batch_size] for x in epoch)
-                pred, target = spr_forward(self.network, self.heads, *batch)
+                pred, target = task.forward(self.network, source.batch(epoch, start, start + cfg.batch_size))
                 loss = self._loss(pred, target)
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
@@ -109,25 +145,36 @@ class REEDHook(LoopHook):
             if epoch_steps:
                 train_loss, steps = epoch_loss / epoch_steps, steps + epoch_steps
 
+        prefix = task.prefix
         metrics = {
-            "reed/train_loss": float(train_loss),
-            "reed/transitions": float(len(index)),
-            "reed/steps": float(steps),
+            f"{prefix}/train_loss": float(train_loss),
+            f"{prefix}/transitions": float(len(source)),
+            f"{prefix}/steps": float(steps),
         }
         if len(holdout) >= 2:
-            obs, actions, next_obs = rows_of(holdout[:HOLDOUT_EVAL_LIMIT])
+            rows = holdout[: task.holdout_limit]
+            size = task.holdout_batch or len(rows)
             self.network.eval()
             self.heads.eval()
+            losses, first = [], None
             with torch.no_grad():
-                metrics["reed/holdout_loss"] = float(self._loss(*spr_forward(self.network, self.heads, obs, actions, next_obs)))
-                metrics.update(collapse_metrics(self.network, obs, next_obs))
+                for start in range(0, len(rows) - 1, size):
+                    batch = source.rows(rows[start : start + size])
+                    first = batch if first is None else first
+                    losses.append(float(self._loss(*task.forward(self.network, batch))))
+                assert first is not None
+                metrics[f"{prefix}/holdout_loss"] = sum(losses) / len(losses)
+                metrics.update(task.diagnostics(self.network, first))
         if cfg.freeze_encoder:
             self._set_shared_trainable(False)
-        metrics["reed/seconds"] = time.perf_counter() - started
+        metrics[f"{prefix}/seconds"] = time.perf_counter() - started
         return metrics
 
     def state_dict(self) -> dict:
-        return {"heads": self.heads.state_dict(), "optimizer": self.optimizer.state_dict(), "updates": self.updates}
+        state = {"heads": self.heads.state_dict(), "optimizer": self.optimizer.state_dict(), "updates": self.updates}
+        if self.task.generator is not None:
+            state["generator"] = self.task.generator.get_state()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         # Adam keeps the given state tensors when dtype and device match: copy, never alias.
@@ -135,5 +182,7 @@ class REEDHook(LoopHook):
         self.heads.load_state_dict(state["heads"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.updates = int(state["updates"])
+        if self.task.generator is not None:
+            self.task.generator.set_state(state["generator"].cpu())
         if self.config.freeze_encoder and self.updates:
             self._set_shared_trainable(False)

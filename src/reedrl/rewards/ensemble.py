@@ -5,6 +5,10 @@ never a Python loop over members. The member architecture is chosen by name from
 :data:`REWARD_NETWORKS`; a network maps ``obs (E, N, obs_dim)``, ``actions (E, N, act_dim)``
 to ``(E, N)`` per-member rewards, so REED's state-action-fusion network (separate state and
 action encoders whose weights an auxiliary task shares) plugs in as one more registry entry.
+
+Observations are states ``(obs_dim,)`` or, with ``RewardModelConfig.obs = "pixels"``, uint8
+frames ``(C, H, W)`` (paper Sec. 5, image observations): the SAF network then encodes them with
+the listing's conv encoder, and every method below that takes ``obs`` takes frames instead.
 """
 
 from __future__ import annotations
@@ -19,14 +23,23 @@ import numpy as np
 import torch
 from torch import nn
 
-from reedrl.data.segments import SegmentPairs
+from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.errors import ConfigError, lookup
 from reedrl.nn import EnsembleLinear, EnsembleMLP
+
+OBSERVATIONS = ("state", "pixels")
+"""What the reward model can observe (``RewardModelConfig.obs``)."""
 
 
 @dataclass(frozen=True)
 class RewardModelConfig:
     """Reward ensemble and Bradley-Terry trainer settings (SPEC.md "Reward model")."""
+
+    obs: str = "state"
+    """What the reward model observes: ``state`` (the env's state vector) or ``pixels``
+    (50x50 frames, RGB for DMC, grayscale for MetaWorld; paper App. "Train Hyper-parameters").
+    Pixels need ``network="saf"``: its state encoder becomes the listing's conv encoder. The
+    policy acts on state either way."""
 
     network: str = "base"
     """Member architecture, a name in ``REWARD_NETWORKS``; "base" is PEBBLE's concat(s, a) MLP
@@ -50,6 +63,16 @@ class RewardModelConfig:
     action_embed_size: int = 10
     """SAF network ("saf") only: width of the action embedding z_a. Paper architecture table,
     action embed size: 10 walker (the default), 6 cheetah, 12 quadruped, 4 MetaWorld."""
+
+    image_channels: int = 32
+    """Pixels only: channels of the conv encoder's hidden layers (listing
+    ``image_hidden_num_channels``; the paper gives no value, 32 is ml-reed's default)."""
+
+    normalize_frames: bool = False
+    """Pixels only: standardise the [0, 1] frames with the ImageNet mean/std inside the encoder.
+    False for PEBBLE/REED (pixels "scaled to [0, 1]", paper App. "Train Hyper-parameters");
+    the image-augmentation ablation's reward model sets it (paper table "Image Augmentation
+    hyper-parameters": Normalize Images True)."""
 
     negative_slope: float = 0.01
     """LeakyReLU slope. Paper appendix listings: ``nn.LeakyReLU(negative_slope=1e-2)``."""
@@ -92,9 +115,23 @@ class RewardModelConfig:
     Engineering only: on the 2-core development CPU 1-2k rows ran ~3x faster than 8k-64k
     (activations of E * chunk * hidden_units floats stay in cache)."""
 
+    frame_chunk_size: int = 256
+    """Frames per forward when predicting without gradients (pixels). Engineering only: the
+    first conv layer's output is E * image_channels * 48 * 48 floats per frame (~0.9 MB for
+    3 x 32), so 256 frames keep a forward at ~230 MB."""
+
     def __post_init__(self) -> None:
+        if self.obs not in OBSERVATIONS:
+            raise ConfigError(f"reward.obs: unknown {self.obs!r}; valid choices: {', '.join(OBSERVATIONS)}")
+        if self.obs == "pixels" and self.network != "saf":
+            raise ConfigError(
+                f"reward.obs=pixels needs reward.network=saf (the conv encoder is the SAF network's "
+                f"state encoder), got {self.network!r}"
+            )
         _positive(
             self,
+            "image_channels",
+            "frame_chunk_size",
             "ensemble_size",
             "hidden_units",
             "hidden_layers",
@@ -235,26 +272,58 @@ def sharded_forward(layers: nn.Sequential, x: torch.Tensor, shards: int) -> torc
     return h.reshape(num, rows, -1)
 
 
-RewardNetworkFactory = Callable[[int, int, RewardModelConfig], nn.Module]
+ObsShape = int | tuple[int, ...]
+"""A state width ``obs_dim`` or a frame shape ``(C, H, W)``."""
+
+RewardNetworkFactory = Callable[[ObsShape, int, RewardModelConfig], nn.Module]
 
 
-def _saf_network(obs_dim: int, act_dim: int, config: RewardModelConfig) -> nn.Module:
+def _base_network(obs: ObsShape, act_dim: int, config: RewardModelConfig) -> nn.Module:
+    if not isinstance(obs, int):
+        raise ConfigError(f"reward.network=base takes state observations, got shape {obs}")
+    return BaseRewardNetwork(obs, act_dim, config)
+
+
+def _saf_network(obs: ObsShape, act_dim: int, config: RewardModelConfig) -> nn.Module:
     # Imported on use: reedrl.rewards.saf imports this module (config, init helpers).
     from reedrl.rewards.saf import SAFRewardNetwork
 
-    return SAFRewardNetwork(obs_dim, act_dim, config)
+    if config.obs == "state":
+        if not isinstance(obs, int):
+            raise ConfigError(f"reward.obs=state takes a state width, got shape {obs}")
+        return SAFRewardNetwork(obs, act_dim, config)
+    from reedrl.nn.conv import EnsembleConvEncoder, imagenet_normalization
+
+    channels, height, width = _frame_shape(obs)
+    encoder = EnsembleConvEncoder(
+        config.ensemble_size,
+        channels,
+        config.image_channels,
+        config.state_embed_size,
+        image_size=height,
+        generator=None,  # drawn by the network's reset_parameters (make_reward_network)
+        normalize=imagenet_normalization(channels) if config.normalize_frames else None,
+    )
+    return SAFRewardNetwork(channels * height * width, act_dim, config, state_encoder=encoder)
+
+
+def _frame_shape(obs: ObsShape) -> tuple[int, int, int]:
+    if isinstance(obs, int) or len(obs) != 3 or obs[1] != obs[2]:
+        raise ConfigError(f"reward.obs=pixels takes square frames (C, H, H), got {obs}")
+    return (int(obs[0]), int(obs[1]), int(obs[2]))
 
 
 REWARD_NETWORKS: dict[str, RewardNetworkFactory] = {
-    "base": BaseRewardNetwork,
+    "base": _base_network,
     "saf": _saf_network,
 }
-"""Member architectures by name: ``factory(obs_dim, act_dim, config) -> RewardNetwork``."""
+"""Member architectures by name: ``factory(obs, act_dim, config) -> RewardNetwork``, ``obs`` the
+state width or (``config.obs="pixels"``) the frame shape ``(C, H, W)``."""
 
 
 def make_reward_network(
     name: str,
-    obs_dim: int,
+    obs_dim: ObsShape,
     act_dim: int,
     config: RewardModelConfig,
     generator: torch.Generator,
@@ -290,11 +359,15 @@ class RewardEnsemble(nn.Module):
     numpy methods (``predict``, ``predict_members``, ``predict_segment_returns``,
     ``preference_probabilities``) run without gradients in chunks, for relabelling and
     query selection.
+
+    ``obs_dim`` is the state width, or the frame shape ``(C, H, W)`` when ``config.obs`` is
+    ``"pixels"``: "obs" below then means uint8 frames (float frames in [0, 1] work too), moved
+    to the device as uint8 and scaled there, one batch at a time.
     """
 
     def __init__(
         self,
-        obs_dim: int,
+        obs_dim: ObsShape,
         act_dim: int,
         config: RewardModelConfig,
         device: torch.device | str,
@@ -306,10 +379,15 @@ class RewardEnsemble(nn.Module):
             raise TypeError(
                 f"RewardEnsemble needs an explicit torch.Generator, got {type(generator).__name__}"
             )
-        for name, value in (("obs_dim", obs_dim), ("act_dim", act_dim)):
-            if not isinstance(value, int) or value < 1:
-                raise ConfigError(f"{name}: must be a positive integer, got {value!r}")
-        self.obs_dim, self.act_dim, self.config = obs_dim, act_dim, config
+        if config.obs == "pixels":
+            self.obs_shape: tuple[int, ...] = _frame_shape(obs_dim)
+        elif not isinstance(obs_dim, int) or obs_dim < 1:
+            raise ConfigError(f"obs_dim: must be a positive integer, got {obs_dim!r}")
+        else:
+            self.obs_shape = (obs_dim,)
+        if not isinstance(act_dim, int) or act_dim < 1:
+            raise ConfigError(f"act_dim: must be a positive integer, got {act_dim!r}")
+        self.act_dim, self.config = act_dim, config
         self.device = torch.device(device)
         if network is None:
             network = make_reward_network(
@@ -326,21 +404,43 @@ class RewardEnsemble(nn.Module):
     def num_members(self) -> int:
         return self.config.ensemble_size
 
+    @property
+    def observes_frames(self) -> bool:
+        """True when the model reads frames (``config.obs == "pixels"``), not states."""
+        return self.config.obs == "pixels"
+
+    @property
+    def obs_dim(self) -> int:
+        """Numbers in one observation (the state width; C * H * W for frames)."""
+        return math.prod(self.obs_shape)
+
+    def segment_obs(self, segments: Segments) -> np.ndarray:
+        """What this model scores in ``segments``: their frames (pixels) or their states."""
+        if not self.observes_frames:
+            return segments.obs
+        if segments.frames is None:
+            raise ConfigError("reward.obs=pixels: these segments carry no frames")
+        return segments.frames
+
     # ------------------------------------------------------------------ torch (differentiable)
     def members_forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """Per-member rewards ``(E, N)`` for obs ``(E, N, obs_dim)`` or ``(N, obs_dim)``.
+        """Per-member rewards ``(E, N)`` for obs ``(E, N, *obs_shape)`` or ``(N, *obs_shape)``.
 
-        A 2-D input is shown to every member (broadcast, no copy).
+        A batch without the member axis is shown to every member (broadcast, no copy; the conv
+        encoder takes shared frames as they are).
         """
-        num = self.num_members
-        if obs.dim() == 2:
+        num, dims = self.num_members, len(self.obs_shape)
+        shared = obs.dim() == 1 + dims
+        if shared and not self.observes_frames:
             obs = obs.unsqueeze(0).expand(num, -1, -1)
         if actions.dim() == 2:
             actions = actions.unsqueeze(0).expand(num, -1, -1)
-        assert obs.dim() == 3 and obs.shape[0] == num and obs.shape[2] == self.obs_dim, tuple(
-            obs.shape
+        rows = obs.shape[0] if shared and self.observes_frames else obs.shape[1]
+        assert tuple(obs.shape[-dims:]) == self.obs_shape and obs.dim() in (1 + dims, 2 + dims), (
+            tuple(obs.shape), self.obs_shape
         )
-        assert actions.shape == (num, obs.shape[1], self.act_dim), (
+        assert shared or obs.shape[0] == num, tuple(obs.shape)
+        assert actions.shape == (num, rows, self.act_dim), (
             tuple(obs.shape),
             tuple(actions.shape),
         )
@@ -349,23 +449,25 @@ class RewardEnsemble(nn.Module):
     def segment_returns(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Summed predicted reward per segment and member: ``(E, C)``.
 
-        obs ``(E, C, l, obs_dim)`` (member e scores its own segments) or ``(C, l, obs_dim)``
-        (every member scores the same ones); actions likewise.
+        obs ``(E, C, l, *obs_shape)`` (member e scores its own segments) or
+        ``(C, l, *obs_shape)`` (every member scores the same ones); actions likewise.
         """
-        if obs.dim() == 3:
+        dims = len(self.obs_shape)
+        if obs.dim() == 2 + dims:
             obs, actions = (
-                obs.unsqueeze(0).expand(self.num_members, -1, -1, -1),
+                obs.unsqueeze(0).expand(self.num_members, *obs.shape),
                 actions.unsqueeze(0).expand(self.num_members, -1, -1, -1),
             )
         num, count, length = obs.shape[:3]
         rewards = self.members_forward(
-            obs.reshape(num, count * length, -1), actions.reshape(num, count * length, -1)
+            obs.reshape(num, count * length, *self.obs_shape),
+            actions.reshape(num, count * length, -1),
         )
         return rewards.reshape(num, count, length).sum(dim=-1)
 
     # ------------------------------------------------------------------ numpy (no gradient)
     def predict(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """r_hat = mean over members: obs ``(N, obs_dim)``, actions ``(N, act_dim)`` -> ``(N,)`` float32."""
+        """r_hat = mean over members: obs ``(N, *obs_shape)``, actions ``(N, act_dim)`` -> ``(N,)`` float32."""
         return self._chunked(obs, actions, members=False)
 
     def predict_members(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -373,30 +475,33 @@ class RewardEnsemble(nn.Module):
         return self._chunked(obs, actions, members=True)
 
     def predict_segment_returns(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """Per-member segment returns ``(E, C)`` float32 for obs ``(C, l, obs_dim)``, actions ``(C, l, act_dim)``."""
-        _check_array("obs", obs, 3, self.obs_dim)
+        """Per-member segment returns ``(E, C)`` float32 for obs ``(C, l, *obs_shape)``, actions ``(C, l, act_dim)``."""
+        self._check_obs(obs, 2)
         _check_array("actions", actions, 3, self.act_dim)
         count, length = obs.shape[:2]
         if actions.shape[:2] != (count, length):
             raise ConfigError(f"actions: shape {actions.shape} does not match obs {obs.shape}")
         flat = self.predict_members(
-            obs.reshape(count * length, -1), actions.reshape(count * length, -1)
+            obs.reshape(count * length, *self.obs_shape), actions.reshape(count * length, -1)
         )
         return flat.reshape(self.num_members, count, length).sum(axis=-1, dtype=np.float32)
 
     def preference_probabilities(self, pairs: SegmentPairs) -> np.ndarray:
         """P(first segment preferred) per member, ``(E, C)`` float32: sigmoid(R1 - R2) (Bradley-Terry)."""
-        returns_1 = self.predict_segment_returns(pairs.first.obs, pairs.first.actions)
-        returns_2 = self.predict_segment_returns(pairs.second.obs, pairs.second.actions)
+        returns_1 = self.predict_segment_returns(self.segment_obs(pairs.first), pairs.first.actions)
+        returns_2 = self.predict_segment_returns(self.segment_obs(pairs.second), pairs.second.actions)
         # sigmoid(x) = (1 + tanh(x / 2)) / 2 never overflows.
         return (0.5 * (1.0 + np.tanh(0.5 * (returns_1 - returns_2)))).astype(np.float32)
 
     def _chunked(self, obs: np.ndarray, actions: np.ndarray, members: bool) -> np.ndarray:
-        _check_array("obs", obs, 2, self.obs_dim)
+        self._check_obs(obs, 1)
         _check_array("actions", actions, 2, self.act_dim)
         if actions.shape[0] != obs.shape[0]:
             raise ConfigError(f"actions: {actions.shape[0]} rows but obs has {obs.shape[0]}")
-        count, chunk = obs.shape[0], self.config.predict_chunk_size
+        count = obs.shape[0]
+        chunk = self.config.frame_chunk_size if self.observes_frames else self.config.predict_chunk_size
+        # Frames travel as uint8 (4x fewer bytes) and become floats on the device.
+        obs_dtype = torch.uint8 if obs.dtype == np.uint8 else torch.float32
         out = np.empty((self.num_members, count) if members else (count,), dtype=np.float32)
         was_training = self.training
         self.eval()  # a future member network with normalisation layers must predict in eval mode
@@ -404,7 +509,7 @@ class RewardEnsemble(nn.Module):
             with torch.inference_mode():
                 for start in range(0, count, chunk):
                     stop = min(start + chunk, count)
-                    o = torch.as_tensor(obs[start:stop], dtype=torch.float32, device=self.device)
+                    o = torch.as_tensor(obs[start:stop], dtype=obs_dtype, device=self.device)
                     a = torch.as_tensor(
                         actions[start:stop], dtype=torch.float32, device=self.device
                     )
@@ -416,6 +521,18 @@ class RewardEnsemble(nn.Module):
         finally:
             self.train(was_training)
         return out
+
+    def _check_obs(self, obs: np.ndarray, lead: int) -> None:
+        """obs must be ``(*lead dims, *obs_shape)``; frames uint8 or float."""
+        if (
+            not isinstance(obs, np.ndarray)
+            or obs.ndim != lead + len(self.obs_shape)
+            or tuple(obs.shape[lead:]) != self.obs_shape
+        ):
+            shape = getattr(obs, "shape", type(obs).__name__)
+            raise ConfigError(
+                f"obs: expected a {lead + len(self.obs_shape)}-d array ending in {self.obs_shape}, got {shape}"
+            )
 
 
 def _check_array(name: str, array: np.ndarray, ndim: int, last: int) -> None:

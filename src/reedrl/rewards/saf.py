@@ -85,13 +85,17 @@ class SAFRewardNetwork(nn.Module):
         return self.action_encoder(actions)
 
     def state_action(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """z_sa = f_sa(concat(z_s, z_a)): ``(E, N, obs_dim)``, ``(E, N, act_dim)`` -> ``(E, N, hidden)``."""
-        assert obs.dim() >= 3 and obs.shape[0] == self.num_members, tuple(obs.shape)
-        assert actions.dim() == 3 and actions.shape[:2] == obs.shape[:2], (
+        """z_sa = f_sa(concat(z_s, z_a)): ``(E, N, obs_dim)``, ``(E, N, act_dim)`` -> ``(E, N, hidden)``.
+
+        obs may be anything the state encoder maps to ``(E, N, state_embed)``: with the conv
+        encoder, frames ``(E, N, C, H, W)`` or ``(N, C, H, W)`` shared by all members."""
+        state = self.encode_state(obs)
+        assert state.dim() == 3 and state.shape[0] == self.num_members, (tuple(obs.shape), tuple(state.shape))
+        assert actions.dim() == 3 and actions.shape[:2] == state.shape[:2], (
             tuple(obs.shape),
             tuple(actions.shape),
         )
-        fused = torch.cat([self.encode_state(obs), self.encode_action(actions)], dim=-1)
+        fused = torch.cat([state, self.encode_action(actions)], dim=-1)
         # The trunk holds nearly all the FLOPs (hidden x hidden layers): split it over the CPU
         # threads like the base network does (see ``row_shards``).
         shards = row_shards(self.num_members, fused.shape[1], fused.device)

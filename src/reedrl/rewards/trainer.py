@@ -56,7 +56,9 @@ class PreferenceRewardTrainer:
     ) -> dict[str, float]:
         """One reward update on P labelled pairs; returns ``reward/*`` metrics.
 
-        obs_i ``(P, l, obs_dim)``, act_i ``(P, l, act_dim)``, labels ``(P,)`` in [0, 1]
+        obs_i ``(P, l, *obs_shape)`` (states, or uint8 frames ``(P, l, C, H, W)`` for a pixel
+        reward model: they stay uint8 on the device and each gathered micro-batch is scaled to
+        [0, 1] floats by the encoder), act_i ``(P, l, act_dim)``, labels ``(P,)`` in [0, 1]
         (1 first preferred, 0 second, 0.5 equal; no nan: skipped queries are not training data).
         ``batch_size``: pairs per Adam step. When omitted, ``config.batch_size`` (128, B-Pref);
         ``config.batch_size=None`` means "the batch is M" (paper Sec. 5) and the caller must
@@ -166,10 +168,10 @@ class PreferenceRewardTrainer:
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Segments stacked as ``(2P, l, d)`` (first segments, then second) and labels ``(P,)``."""
         _check_pairs(obs_1, act_1, obs_2, act_2, labels)
-        if obs_1.shape[2] != self.ensemble.obs_dim or act_1.shape[2] != self.ensemble.act_dim:
+        if tuple(obs_1.shape[2:]) != self.ensemble.obs_shape or act_1.shape[2] != self.ensemble.act_dim:
             raise ConfigError(
-                f"obs_1/act_1: feature sizes {obs_1.shape[2]}/{act_1.shape[2]} differ from the ensemble's "
-                f"{self.ensemble.obs_dim}/{self.ensemble.act_dim}"
+                f"obs_1/act_1: feature shapes {obs_1.shape[2:]}/{act_1.shape[2]} differ from the ensemble's "
+                f"{self.ensemble.obs_shape}/{self.ensemble.act_dim}"
             )
         if np.isnan(labels).any():
             raise ConfigError(
@@ -179,7 +181,9 @@ class PreferenceRewardTrainer:
             raise ConfigError("labels: must lie in [0, 1] (1 first preferred, 0 second, 0.5 equal)")
         device = self.ensemble.device
         # The only copy of the data per update: one concatenation, reused by every epoch.
-        seg_obs = torch.from_numpy(np.concatenate([obs_1, obs_2], dtype=np.float32)).to(device)
+        # Frames stay uint8 (a quarter of the memory); the encoder scales each gathered batch.
+        obs_dtype = np.uint8 if obs_1.dtype == np.uint8 and obs_2.dtype == np.uint8 else np.float32
+        seg_obs = torch.from_numpy(np.concatenate([obs_1, obs_2], dtype=obs_dtype)).to(device)
         seg_act = torch.from_numpy(np.concatenate([act_1, act_2], dtype=np.float32)).to(device)
         targets = torch.as_tensor(labels, dtype=torch.float32, device=device)
         return seg_obs, seg_act, targets
@@ -188,9 +192,9 @@ class PreferenceRewardTrainer:
 def _check_pairs(
     obs_1: np.ndarray, act_1: np.ndarray, obs_2: np.ndarray, act_2: np.ndarray, labels: np.ndarray
 ) -> None:
-    """Shapes: obs_i ``(P, l, obs_dim)``, act_i ``(P, l, act_dim)``, labels ``(P,)``, P >= 1."""
+    """Shapes: obs_i ``(P, l, *obs_shape)``, act_i ``(P, l, act_dim)``, labels ``(P,)``, P >= 1."""
     for name, array in (("obs_1", obs_1), ("act_1", act_1), ("obs_2", obs_2), ("act_2", act_2)):
-        if not isinstance(array, np.ndarray) or array.ndim != 3:
+        if not isinstance(array, np.ndarray) or array.ndim < 3 or (name.startswith("act") and array.ndim != 3):
             raise ConfigError(
                 f"{name}: expected a (P, l, d) array, got {getattr(array, 'shape', type(array).__name__)}"
             )
