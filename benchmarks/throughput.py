@@ -2,7 +2,8 @@
 
 Not a test: run ``python benchmarks/throughput.py`` (``--quick`` for fewer repetitions). It
 prints a table and writes ``benchmarks/results/throughput.json`` with the machine
-description. Roofline = (matmul FLOPs of the operation) / (fp32 matmul peak measured here);
+description. ``--only NAME [NAME ...]`` measures just those figures and merges them into the
+existing file (the other figures keep their values; ``partial_updates`` records when). Roofline = (matmul FLOPs of the operation) / (fp32 matmul peak measured here);
 "% roofline" = roofline time / measured time.
 
 Reference (issue #2): B-Pref's code on this 2-core machine (peak ~82 GFLOP/s): 1.82 and 52 SAC
@@ -123,6 +124,30 @@ def filled_buffer(size: int, rng: np.random.Generator, episode_length: int = 100
     return buffer
 
 
+def filled_frame_buffer(size: int, frame: tuple[int, int, int], rng: np.random.Generator, episode_length: int = 1000) -> ReplayBuffer:
+    """A buffer of ``size`` transitions with random uint8 frames, added as the loop adds them."""
+    buffer = ReplayBuffer(OBS_DIM, ACT_DIM, size, frame_shape=frame)
+    frames = rng.integers(0, 256, size=(episode_length + 1, *frame), dtype=np.uint8)  # reused per episode
+    obs = rng.standard_normal((size, OBS_DIM), dtype=np.float32)
+    actions = rng.uniform(-1, 1, (size, ACT_DIM)).astype(np.float32)
+    for i in range(size):
+        t = i % episode_length
+        end = t == episode_length - 1
+        buffer.add(obs[i], actions[i], 0.0, 0.0, obs[i], False, end, frame=frames[t], next_frame=frames[t + 1])
+    return buffer
+
+
+def conv_encoder_flops(channels: int, hidden: int, embed: int, side: int = 50) -> int:
+    """Forward multiply-add FLOPs of one member's listing conv encoder on one frame."""
+    flops, c_in = 0, channels
+    for _ in range(3):
+        side = side - 2  # valid 3x3 conv
+        flops += 2 * side * side * hidden * c_in * 9
+        side //= 2  # 2x2 max pool
+        c_in = hidden
+    return flops + 2 * hidden * side * side * embed
+
+
 def reward_flops_per_transition(config: RewardModelConfig, forward_only: bool = True) -> int:
     widths = [OBS_DIM + ACT_DIM, *[config.hidden_units] * config.hidden_layers, 1]
     if forward_only:
@@ -136,7 +161,16 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "throughput.json"))
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="measure only these figures (section names: "
+                        "sac, unsup, relabel, select, reward_pass, reed, reed_image); merge into --out")
     args = parser.parse_args()
+    sections = ("sac", "unsup", "relabel", "select", "reward_pass", "reed", "reed_image")
+    if args.only and not set(args.only) <= set(sections):
+        parser.error(f"--only: unknown section(s) {sorted(set(args.only) - set(sections))}; valid: {', '.join(sections)}")
+
+    def wanted(section: str) -> bool:
+        return not args.only or section in args.only
+
     if args.threads:
         torch.set_num_threads(args.threads)
     device = resolve_device(args.device)
@@ -155,6 +189,7 @@ def main() -> None:
             "roofline_seconds": roofline,
             "roofline_pct": 100.0 * roofline / seconds,
             **extra,
+            "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         }
         ref = BPREF_REFERENCE.get(name)
         ref_text = f"  (B-Pref: {ref})" if ref else ""
@@ -165,7 +200,9 @@ def main() -> None:
     generator = torch.Generator(device=device)
     generator.manual_seed(0)
     plain_seconds = {}
-    for name, units, batch in (("sac_update_paper", 1024, 1024), ("sac_update_small", 256, 256)):
+    # The unsupervised figures are relative to a plain update, so "unsup" measures those too.
+    sac_cases = (("sac_update_paper", 1024, 1024), ("sac_update_small", 256, 256))
+    for name, units, batch in sac_cases if wanted("sac") or wanted("unsup") else ():
         config = replace(SACConfig(), hidden_units=units, hidden_layers=2, batch_size=batch)
         agent = SACAgent(OBS_DIM, ACT_DIM, config, device=device, generator=generator)
         data = random_batch(batch, device, rng)
@@ -179,7 +216,7 @@ def main() -> None:
     config = replace(SACConfig(), hidden_units=1024, hidden_layers=2, batch_size=1024)
     agent = SACAgent(OBS_DIM, ACT_DIM, config, device=device, generator=generator)
     entropy = StateEntropyReward(k=5, device=device)
-    for states_count in (20_000, 100_000):
+    for states_count in (20_000, 100_000) if wanted("unsup") else ():
         buffer = filled_buffer(states_count, rng)
         states = torch.from_numpy(buffer.obs).to(device)
         step = iter(range(10**9))
@@ -201,35 +238,53 @@ def main() -> None:
     reward_gen = torch.Generator(device=device)
     reward_gen.manual_seed(0)
     ensemble = RewardEnsemble(OBS_DIM, ACT_DIM, reward_config, device=device, generator=reward_gen)
-    for size, label in ((100_000, "100k"), (1_000_000, "1M")):
+    for size, label in ((100_000, "100k"), (1_000_000, "1M")) if wanted("relabel") else ():
         buffer = filled_buffer(size, rng)
         seconds = seconds_per_call(lambda b=buffer: b.relabel(ensemble.predict), device, min_time, rounds=1 if size > 100_000 else 3)
         record(f"relabel_{label}", seconds, size * reward_flops_per_transition(reward_config), transitions=size)
 
     # ------------------------------------------------------------------ query selection
-    buffer = filled_buffer(100_000, rng)
-    sampler = make_sampler("disagreement", candidate_multiplier=10)
+    if wanted("select"):
+        buffer = filled_buffer(100_000, rng)
+        sampler = make_sampler("disagreement", candidate_multiplier=10)
 
-    def select() -> None:
-        segments = buffer.sample_segments(1000, SEGMENT, rng)
-        pairs = SegmentPairs(segments.subset(np.arange(500)), segments.subset(np.arange(500, 1000)))
-        sampler.select(pairs, 50, rng, ensemble.preference_probabilities, None)
+        def select() -> None:
+            segments = buffer.sample_segments(1000, SEGMENT, rng)
+            pairs = SegmentPairs(segments.subset(np.arange(500)), segments.subset(np.arange(500, 1000)))
+            sampler.select(pairs, 50, rng, ensemble.preference_probabilities, None)
 
-    seconds = seconds_per_call(select, device, min_time)
-    record("select_50_disagreement", seconds, 1000 * SEGMENT * reward_flops_per_transition(reward_config), candidates=500)
+        seconds = seconds_per_call(select, device, min_time)
+        record("select_50_disagreement", seconds, 1000 * SEGMENT * reward_flops_per_transition(reward_config), candidates=500)
 
     # ------------------------------------------------------------------ reward training pass
-    pairs = 500
-    obs = rng.standard_normal((2, pairs, SEGMENT, OBS_DIM), dtype=np.float32)
-    act = rng.uniform(-1, 1, (2, pairs, SEGMENT, ACT_DIM)).astype(np.float32)
-    labels = rng.integers(0, 2, pairs).astype(np.float32)
-    one_pass = replace(reward_config, max_epochs=1, batch_size=128)
-    trainer = PreferenceRewardTrainer(ensemble, one_pass, rng=np.random.default_rng(1))
-    seconds = seconds_per_call(lambda: trainer.train(obs[0], act[0], obs[1], act[1], labels), device, min_time)
-    record("reward_pass_500", seconds, 2 * pairs * SEGMENT * reward_flops_per_transition(reward_config, forward_only=False),
-           pairs=pairs, batch=128)
+    if wanted("reward_pass"):
+        pairs = 500
+        obs = rng.standard_normal((2, pairs, SEGMENT, OBS_DIM), dtype=np.float32)
+        act = rng.uniform(-1, 1, (2, pairs, SEGMENT, ACT_DIM)).astype(np.float32)
+        labels = rng.integers(0, 2, pairs).astype(np.float32)
+        one_pass = replace(reward_config, max_epochs=1, batch_size=128)
+        trainer = PreferenceRewardTrainer(ensemble, one_pass, rng=np.random.default_rng(1))
+        seconds = seconds_per_call(lambda: trainer.train(obs[0], act[0], obs[1], act[1], labels), device, min_time)
+        record("reward_pass_500", seconds, 2 * pairs * SEGMENT * reward_flops_per_transition(reward_config, forward_only=False),
+               pairs=pairs, batch=128)
 
     # ------------------------------------------------------------------ REED (issue #3)
+    if wanted("reed"):
+        reed_state_figures(record, reward_config, device, rng, min_time)
+    if wanted("reed_image"):
+        reed_image_figures(record, reward_config, device, rng, min_time)
+
+    # The peak drifts on a shared machine: take the better of the two measurements, so the
+    # roofline percentages are conservative.
+    peak_end = matmul_peak(device, min_time)
+    if peak_end > peak:
+        print(f"note: peak measured again at the end: {peak_end:.1f} GFLOP/s (percentages above used {peak:.1f})")
+    write_results(Path(args.out), figures, args, device, peak, peak_end)
+
+
+def reed_state_figures(record: Callable[..., None], reward_config: RewardModelConfig, device: torch.device,
+                       rng: np.random.Generator, min_time: float) -> None:
+    """relabel_1M_saf and reed_epoch_100k_walker (state observations)."""
     from reedrl.algorithms.hooks import SessionContext
     from reedrl.data.preferences import PreferenceDataset
     from reedrl.reed.config import REEDConfig
@@ -258,28 +313,71 @@ def main() -> None:
     record("reed_epoch_100k_walker", seconds, 80_000 / 12 * spr_step, transitions=100_000, batch=12,
            note="paper walker REED settings; FLOPs approximate (trunk and encoders, heads ignored)")
 
-    # The peak drifts on a shared machine: take the better of the two measurements, so the
-    # roofline percentages are conservative.
-    peak_end = matmul_peak(device, min_time)
-    if peak_end > peak:
-        print(f"note: peak measured again at the end: {peak_end:.1f} GFLOP/s (percentages above used {peak:.1f})")
-    result = {
-        "machine": machine(),
-        "matmul_peak_gflops_start_end": [peak, peak_end],
-        "device": str(device),
-        "matmul_peak_gflops": peak,
-        "figures": figures,
-        "bpref_reference": BPREF_REFERENCE,
-        "targets": {
-            "sac_update_paper": ">= 90% roofline",
-            "sac_update_small": ">= 85 updates/s",
-            "unsup_update_100k": "cost_vs_plain_update <= 1.5",
-            "relabel / select / reward pass": ">= 85% roofline",
-        },
-        "quick": args.quick,
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-    }
-    out = Path(args.out)
+
+def reed_image_figures(record: Callable[..., None], reward_config: RewardModelConfig, device: torch.device,
+                       rng: np.random.Generator, min_time: float) -> None:
+    """reed_epoch_10k_images_walker (paper image settings) and relabel_10k_frames_saf."""
+    from reedrl.algorithms.hooks import SessionContext
+    from reedrl.data.preferences import PreferenceDataset
+    from reedrl.reed.config import REEDConfig
+    from reedrl.reed.task import REEDHook
+
+    frame = (3, 50, 50)  # DMC RGB, 50x50 (paper App. "Train Hyper-parameters")
+    # Paper T6 image walker: state embed 20, action embed 10, 3 x 256 trunk; conv channels 32 (ml-reed).
+    pixel_config = replace(reward_config, obs="pixels", network="saf", state_embed_size=20, action_embed_size=10)
+    gen = torch.Generator(device=device).manual_seed(0)
+    model = RewardEnsemble(frame, ACT_DIM, pixel_config, device=device, generator=gen)
+    buffer = filled_frame_buffer(10_000, frame, rng)
+    # Paper T5 image walker: Adam, lr 1e-4, batch 256, k 1, contrastive (tau 0.005); T6: 128 comparison units.
+    reed_config = REEDConfig(epochs=1, batch_size=256, optimizer="adam", lr=1e-4, k=1, comparison_units=128)
+    hook = REEDHook(reed_config, "contrastive", model, torch.Generator(device=device).manual_seed(1))
+    context = SessionContext(0, 0, buffer, model, PreferenceDataset.in_memory(OBS_DIM, ACT_DIM, SEGMENT, frame), rng)
+    seconds = seconds_per_call(lambda: hook.before_reward_update(context), device, min_time, rounds=1)
+    encoder = pixel_config.ensemble_size * conv_encoder_flops(3, pixel_config.image_channels, pixel_config.state_embed_size)
+    trunk = pixel_config.ensemble_size * (
+        mlp_matmul_flops([pixel_config.state_embed_size + pixel_config.action_embed_size, *[256] * 3], 1)
+        + 2 * ACT_DIM * pixel_config.action_embed_size
+    )
+    train_rows = 8000  # 80/20 split of the 10k transitions (frames of the in-progress episode excluded: none here)
+    # per transition: online frame through encoder + trunk, forward and backward (3x); target frame forward (1x);
+    # plus the held-out pass over min(2000, 1024) rows, forward only (2x encoder + trunk).
+    flops = train_rows * (3 * (encoder + trunk) + encoder) + 1024 * (2 * encoder + trunk)
+    record("reed_epoch_10k_images_walker", seconds, flops, transitions=10_000, batch=256, frames=list(frame),
+           image_channels=pixel_config.image_channels,
+           note="paper image REED settings (T5 walker: Adam 1e-4, batch 256, k 1; contrastive); "
+                "FLOPs approximate (conv encoder and trunk, image heads ignored)")
+    seconds = seconds_per_call(lambda: buffer.relabel(model.predict, frames=True), device, min_time, rounds=1)
+    record("relabel_10k_frames_saf", seconds, 10_000 * (encoder + trunk + 2 * 256 * pixel_config.ensemble_size),
+           transitions=10_000, frames=list(frame), note="pixel SAF reward over the buffer's uint8 frames")
+
+
+def write_results(out: Path, figures: dict[str, dict], args: argparse.Namespace, device: torch.device,
+                  peak: float, peak_end: float) -> None:
+    if args.only and out.is_file():
+        # Merge: the other figures keep the values (and machine notes) of their own run.
+        result = json.loads(out.read_text())
+        result["figures"].update(figures)
+        result.setdefault("partial_updates", []).append({
+            "figures": sorted(figures), "date": time.strftime("%Y-%m-%d %H:%M:%S"), "device": str(device),
+            "matmul_peak_gflops_start_end": [peak, peak_end], "machine": machine(), "quick": args.quick,
+        })
+    else:
+        result = {
+            "machine": machine(),
+            "matmul_peak_gflops_start_end": [peak, peak_end],
+            "device": str(device),
+            "matmul_peak_gflops": peak,
+            "figures": figures,
+            "bpref_reference": BPREF_REFERENCE,
+            "targets": {
+                "sac_update_paper": ">= 90% roofline",
+                "sac_update_small": ">= 85 updates/s",
+                "unsup_update_100k": "cost_vs_plain_update <= 1.5",
+                "relabel / select / reward pass": ">= 85% roofline",
+            },
+            "quick": args.quick,
+            "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        }
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     print(f"written: {out}")

@@ -126,3 +126,17 @@ def test_bad_input_raises():
         store.add(np.zeros(SHAPE, np.uint8), np.zeros((3, 2, 2), np.uint8))
     with pytest.raises(ValueError, match="out of range"):
         store.frames(np.array([2]))
+
+
+def test_bytes_per_transition_is_one_frame_plus_a_little_for_episode_ends():
+    # DMC: 1000-step episodes, 3x50x50 RGB. A wrapped store has its steady side-array size.
+    store = FrameStore(3000, (3, 50, 50))
+    frame = np.zeros((3, 50, 50), np.uint8)
+    for i in range(2 * 3000):
+        store.add(frame, frame if i % 1000 == 999 else None)
+    frame_bytes = 3 * 50 * 50
+    # one frame a step, plus (1/1000 of a frame + 4-byte slot index + 8-byte owner) per step
+    assert store.bytes_per_transition == pytest.approx(frame_bytes + 4 + frame_bytes / 1000 + 8 / 1000, rel=1e-3)
+    assert 1_000_000 * store.bytes_per_transition < 8e9  # the paper's 1M-step buffer fits in 8 GB
+    assert store.stored.dtype == np.uint8 and store.stored.flags.c_contiguous
+    assert store.stored.shape == (3000, 3, 50, 50)  # (N, C, H, W), channels first

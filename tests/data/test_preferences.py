@@ -272,3 +272,74 @@ def test_sigkill_mid_append_never_corrupts_earlier_records(tmp_path: Path, kill_
     ds.close()
     reopened = PreferenceDataset.open(path)
     assert reopened.num_queries == 101 and path.stat().st_size == reopened._end
+
+
+# ---------------------------------------------------------------------- frames (pixel reward model)
+FRAME = (1, 3, 3)
+
+
+def _with_frames(pairs: SegmentPairs, seed: int) -> SegmentPairs:
+    rng = np.random.default_rng(seed)
+
+    def framed(segments: Segments) -> Segments:
+        frames = rng.integers(0, 256, size=(len(segments), LENGTH, *FRAME), dtype=np.uint8)
+        return Segments(segments.obs, segments.actions, segments.true_rewards, segments.start_indices, frames)
+
+    return SegmentPairs(framed(pairs.first), framed(pairs.second))
+
+
+def test_a_frame_log_keeps_the_frames_of_every_labelled_segment(tmp_path: Path) -> None:
+    path = tmp_path / "preferences.log"
+    ds = PreferenceDataset.create(path, OBS, ACT, LENGTH, frame_shape=FRAME)
+    first, second = _with_frames(_pairs(3), 0), _with_frames(_pairs(2, offset=10), 1)
+    ds.append(first, np.array([1.0, np.nan, 0.0]), step=10, session=0, teacher="oracle")
+    ds.append(second, np.array([0.5, 1.0]), step=20, session=1, teacher="oracle")
+    ds.close()
+    reopened = PreferenceDataset.open(path)
+    assert reopened.frame_shape == FRAME
+    frames_1, act_1, frames_2, act_2, labels = reopened.training_arrays(frames=True)
+    assert frames_1.dtype == np.uint8 and frames_1.shape == (4, LENGTH, *FRAME)  # the skipped one is left out
+    np.testing.assert_array_equal(frames_1, np.concatenate([first.first.frames[[0, 2]], second.first.frames]))
+    np.testing.assert_array_equal(frames_2, np.concatenate([first.second.frames[[0, 2]], second.second.frames]))
+    np.testing.assert_array_equal(labels, [1.0, 0.0, 0.5, 1.0])
+    # the states are kept too, and the action/label arrays match the state view
+    states = reopened.training_arrays()
+    np.testing.assert_array_equal(states[1], act_1)
+    np.testing.assert_array_equal(states[3], act_2)
+    exported = tmp_path / "labels.npz"
+    reopened.export_npz(exported)
+    with np.load(exported) as data:
+        assert data["frames_1"].shape == (5, LENGTH, *FRAME) and tuple(data["frame_shape"]) == FRAME
+
+
+def test_a_torn_frame_record_is_dropped(tmp_path: Path) -> None:
+    path = tmp_path / "preferences.log"
+    ds = PreferenceDataset.create(path, OBS, ACT, LENGTH, frame_shape=FRAME)
+    ds.append(_with_frames(_pairs(2), 0), np.array([1.0, 0.0]), step=10, session=0, teacher="oracle")
+    ds.append(_with_frames(_pairs(2, offset=5), 1), np.array([1.0, 0.0]), step=20, session=1, teacher="oracle")
+    ds.close()
+    with open(path, "r+b") as f:
+        f.truncate(path.stat().st_size - 7)  # inside the last record's frames
+    assert PreferenceDataset.open(path).num_queries == 2
+
+
+def test_state_logs_stay_version_1_and_frame_logs_check_their_input(tmp_path: Path) -> None:
+    state = _filled(tmp_path / "state.log")
+    state.close()
+    header = (tmp_path / "state.log").read_bytes()[:200]
+    assert b'"version": 1' in header and b"frame_shape" not in header  # byte-compatible with older logs
+    assert PreferenceDataset.open(tmp_path / "state.log").frame_shape is None
+    with pytest.raises(ConfigError, match="stores no frames"):
+        state.training_arrays(frames=True)
+
+    ds = PreferenceDataset.create(tmp_path / "frames.log", OBS, ACT, LENGTH, frame_shape=FRAME)
+    assert b'"version": 2' in (tmp_path / "frames.log").read_bytes()[:200]
+    with pytest.raises(ConfigError, match="frames 1 must be uint8"):
+        ds.append(_pairs(2), np.array([1.0, 0.0]), step=1, session=0, teacher="oracle")  # no frames
+    assert ds.num_queries == 0
+    # reopening with other sizes is refused, as for the state sizes
+    ds.close()
+    with pytest.raises(RunDirectoryError, match="frame_shape"):
+        PreferenceDataset.create(tmp_path / "frames.log", OBS, ACT, LENGTH, frame_shape=(3, 3, 3))
+    with pytest.raises(ConfigError, match="frame_shape"):
+        PreferenceDataset.in_memory(OBS, ACT, LENGTH, frame_shape=(3, 0, 3))

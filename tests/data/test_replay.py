@@ -93,3 +93,87 @@ def test_future_pairs_stay_in_episode_and_include_the_running_one():
     starts = buffer.obs[i, 0].astype(int)
     assert sorted(starts) == [*range(20, 28), *range(30, 38), 40]
     np.testing.assert_array_equal(buffer.next_obs[j, 0], starts + 3)  # s_{t+3}
+
+
+# ---------------------------------------------------------------------- frames (pixel reward model)
+FRAME = (3, 4, 4)
+
+
+def frame_of(t: int) -> np.ndarray:
+    """The frame of observation t (obs[0] = t): every pixel t mod 256, so frames are checkable."""
+    return np.full(FRAME, t % 256, np.uint8)
+
+
+def fill_with_frames(buffer: ReplayBuffer, steps: int, episode_length: int) -> None:
+    """As `fill`, plus frames: transition t's frame shows t and its next frame t + 1."""
+    for t in range(steps):
+        obs = np.full(buffer.obs_dim, t, np.float32)
+        end = (t + 1) % episode_length == 0
+        buffer.add(obs, np.full(buffer.act_dim, t, np.float32), 0.0, float(t), obs + 1, False, end,
+                   frame=frame_of(t), next_frame=frame_of(t + 1))
+
+
+def test_frames_sit_at_the_buffer_index_of_their_transition():
+    buffer = ReplayBuffer(obs_dim=2, act_dim=1, capacity=10, frame_shape=FRAME)
+    fill_with_frames(buffer, steps=23, episode_length=4)  # wrapped; episode ends stored once each
+    frames = buffer.frames
+    assert frames is not None and frames.total_added == buffer.total_added == 23
+    index = np.arange(10)
+    t = buffer.obs[index, 0].astype(int)
+    np.testing.assert_array_equal(frames.frames(index)[:, 0, 0, 0], t % 256)
+    known = frames.next_frame_known(index)
+    assert known.sum() == 9 and not known[22 % 10]  # the newest, mid-episode: rendered, not stored
+    np.testing.assert_array_equal(frames.next_frames(index[known])[:, 0, 0, 0], (t[known] + 1) % 256)
+    assert frames.stored.shape == (10, *FRAME) and frames.stored.dtype == np.uint8
+    # frames are stored once: the store holds one frame per slot (+ a small end-of-episode array)
+    assert frames.stored.base is not None  # a view on the ring, not a copy
+
+
+def test_segments_carry_the_frames_of_their_steps():
+    buffer = ReplayBuffer(obs_dim=2, act_dim=1, capacity=100, frame_shape=FRAME)
+    fill_with_frames(buffer, steps=60, episode_length=20)
+    segments = buffer.sample_segments(30, length=5, rng=np.random.default_rng(0))
+    assert segments.frames is not None and segments.frames.shape == (30, 5, *FRAME)
+    assert segments.frames.dtype == np.uint8
+    np.testing.assert_array_equal(segments.frames[:, :, 0, 0, 0], segments.obs[:, :, 0].astype(int) % 256)
+    np.testing.assert_array_equal(segments.subset(np.array([3, 1])).frames, segments.frames[[3, 1]])
+    # a state buffer's segments have none
+    assert ReplayBuffer(2, 1, 100).frames is None
+
+
+def test_relabel_with_frames_hands_the_reward_function_frame_chunks():
+    buffer = ReplayBuffer(obs_dim=2, act_dim=1, capacity=10, frame_shape=FRAME)
+    fill_with_frames(buffer, steps=17, episode_length=5)
+    seen = []
+
+    def reward(frames: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        seen.append((frames.dtype, frames.shape))
+        return frames[:, 0, 0, 0].astype(np.float32) * 10 + actions[:, 0]
+
+    buffer.relabel(reward, chunk_size=4, frames=True)
+    assert seen == [(np.uint8, (4, *FRAME))] * 2 + [(np.uint8, (2, *FRAME))]
+    np.testing.assert_array_equal(buffer.rewards, buffer.obs[:, 0] * 11)
+    with pytest.raises(ValueError, match="no frames"):
+        ReplayBuffer(2, 1, 10).relabel(reward, frames=True)
+
+
+def test_frames_are_required_and_survive_save_load(tmp_path):
+    buffer = ReplayBuffer(obs_dim=2, act_dim=1, capacity=8, frame_shape=FRAME)
+    obs = np.zeros(2, np.float32)
+    with pytest.raises(ValueError, match="frame"):
+        buffer.add(obs, np.zeros(1, np.float32), 0.0, 0.0, obs, False, False)
+    with pytest.raises(ValueError, match="next_frame"):
+        buffer.add(obs, np.zeros(1, np.float32), 0.0, 0.0, obs, False, True, frame=frame_of(0))
+    assert buffer.total_added == 0  # a rejected add stores nothing
+    fill_with_frames(buffer, steps=13, episode_length=3)
+    buffer.save(tmp_path / "buffer")
+    loaded = ReplayBuffer.load(tmp_path / "buffer")
+    assert loaded.frames is not None
+    index = np.arange(8)
+    np.testing.assert_array_equal(loaded.frames.frames(index), buffer.frames.frames(index))
+    known = buffer.frames.next_frame_known(index)
+    np.testing.assert_array_equal(loaded.frames.next_frames(index[known]), buffer.frames.next_frames(index[known]))
+    # a state buffer saves no frames and loads without
+    ReplayBuffer(2, 1, 4).save(tmp_path / "state")
+    assert not (tmp_path / "state" / "frames").exists()
+    assert ReplayBuffer.load(tmp_path / "state").frames is None

@@ -83,3 +83,39 @@ def test_parse_override_values():
     assert parse_override("pebble.teacher_overrides={beta: 2}") == ("pebble.teacher_overrides", {"beta": 2})
     with pytest.raises(ConfigError, match="key=value"):
         parse_override("sac.actor_lr")
+
+
+def test_pixel_presets_follow_the_image_rows_of_the_paper_tables():
+    walker = resolve_config("walker-walk", aux="reed-contrastive", reward_obs="pixels")
+    assert (walker.reward.obs, walker.reward.network, walker.reward.normalize_frames) == ("pixels", "saf", False)
+    # Paper T5 image walker: Adam 1e-4, 5 epochs, batch 256, k 1; T6: comparison units 128, embeds as for states
+    reed = walker.reed
+    assert (reed.optimizer, reed.lr, reed.epochs, reed.batch_size, reed.k, reed.comparison_units) == ("adam", 1e-4, 5, 256, 1, 128)
+    assert (walker.reward.state_embed_size, walker.reward.action_embed_size) == (20, 10)
+    button = resolve_config("button-press", aux="reed-distillation", overrides={"reward.obs": "pixels"})
+    assert (button.reed.k, button.reed.batch_size, button.reward.state_embed_size) == (5, 256, 30)  # T5 image button press
+    sweep = resolve_config("sweep-into", aux="reed-contrastive", reward_obs="pixels")
+    assert (sweep.reed.batch_size, sweep.reed.k, sweep.reed.every_n_updates) == (512, 5, 5)
+    # PEBBLE on pixels is the SAF net with the conv encoder; state runs keep the state rows
+    assert resolve_config("walker-walk", reward_obs="pixels").reward.network == "saf"
+    state = resolve_config("walker-walk", aux="reed-contrastive")
+    assert (state.reward.obs, state.reed.optimizer, state.reed.batch_size, state.reed.comparison_units) == ("state", "sgd", 12, 5)
+
+
+def test_image_aug_preset_is_the_papers_table_and_needs_pixels():
+    config = resolve_config("walker-walk", aux="image-aug-distillation", reward_obs="pixels")
+    assert (config.aux_task, config.aux_objective) == ("image-aug", "distillation")
+    assert (config.reward.lr, config.reward.normalize_frames) == (1e-4, True)  # reward model: lr 1e-4, normalised
+    assert (config.reed.lr, config.reed.batch_size, config.reed.augmentation) == (5e-5, 256, "weak")  # SSL model
+    assert (config.reed.optimizer, config.reed.epochs) == ("adam", 5)  # the image REED rows otherwise
+    assert resolve_config("walker-walk", aux="reed-contrastive").aux_task == "spr"
+    assert resolve_config("walker-walk").aux_task is None
+    with pytest.raises(ConfigError, match="reward-obs pixels"):
+        resolve_config("walker-walk", aux="image-aug-contrastive")
+    with pytest.raises(ConfigError, match="valid choices: state, pixels"):
+        resolve_config("walker-walk", reward_obs="rgb")
+    with pytest.raises(ConfigError, match="image-aug-distillation"):
+        resolve_config("walker-walk", aux="image-aug")  # the unknown-aux error lists every choice
+    # ground-truth SAC has no reward model to render for
+    assert not resolve_config("walker-walk", algo="sac", reward_obs="pixels").renders_frames
+    assert resolve_config("walker-walk", reward_obs="pixels").renders_frames

@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 
+from reedrl.data.preferences import PreferenceDataset
 from tests.conftest import run_cli
 
 
@@ -28,6 +29,11 @@ def read_csv(path):
         (["train", "walker-walk", "--aux", "reed-contrastive", "--algo", "sac"], "algo pebble"),
         (["train", "walker-walk", "--aux", "reed-contrastive", "--reward-net", "base"], "reward.network=saf"),
         (["train", "walker-walk", "--set", "reed.temperature=0"], "reed.temperature"),
+        (["train", "walker-walk", "--reward-obs", "rgb"], "valid choices: state, pixels"),
+        (["train", "walker-walk", "--aux", "image-aug-distillation"], "--reward-obs pixels"),
+        (["train", "walker-walk", "--reward-obs", "pixels", "--reward-net", "base"], "reward.network=saf"),
+        (["train", "toy/point-reach", "--reward-obs", "pixels"], "no image observations"),
+        (["train", "walker-walk", "--reward-obs", "pixels", "--set", "reed.augmentation=medium"], "weak, strong"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle):
@@ -125,3 +131,71 @@ def test_end_to_end_reed_and_saf_ablation(tmp_path, task, aux, tiny_args):
         assert float(sessions[0]["reed/transitions"]) == 400
         for key in ("reed/holdout_loss", "reed/embedding_std", "reed/consecutive_cosine"):
             assert np.isfinite(float(sessions[0][key])), key
+
+
+# Pixel runs render every step (~25-40 ms a 50x50 frame on this CPU), so they are smaller
+# still: 250 steps of 50-step episodes, one feedback session at step 200, tiny networks.
+PIXEL_TINY = [
+    "--steps", "250",
+    "--set", "episode_length=50",
+    "--set", "eval_every=250",
+    "--set", "eval_episodes=1",
+    "--set", "checkpoint_every=100",
+    "--set", "sac.hidden_units=32",
+    "--set", "sac.batch_size=32",
+    "--set", "pebble.num_seed_steps=100",
+    "--set", "pebble.num_unsup_steps=100",
+    "--set", "pebble.feedback=10",
+    "--set", "pebble.queries_per_session=10",
+    "--set", "pebble.segment_length=10",
+    "--set", "pebble.reset_updates=5",
+    "--set", "reward.max_epochs=2",
+    "--set", "reward.hidden_units=32",
+    "--set", "reward.image_channels=8",
+    "--set", "reed.epochs=1",
+    "--set", "reed.batch_size=64",
+    "--set", "reed.comparison_units=16",
+    "--set", "reed.comparison_hidden=32",
+    "--set", "pixels.shadows=false",
+    "--set", "threads=1",
+]
+
+
+@pytest.mark.parametrize(
+    "task,aux",
+    [  # every --aux choice once, over both suites
+        ("walker-walk", "none"),
+        ("walker-walk", "reed-contrastive"),
+        ("walker-walk", "image-aug-distillation"),
+        ("button-press", "reed-distillation"),  # the issue's command
+        ("button-press", "image-aug-contrastive"),
+    ],
+)
+def test_end_to_end_pixel_reward_runs(tmp_path, task, aux):
+    out = tmp_path / "runs"
+    result = run_cli("train", task, "--algo", "pebble", "--aux", aux, "--reward-obs", "pixels",
+                     "--out", str(out), "--name", "run", "--no-progress", *PIXEL_TINY)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = out / "run"
+    config = json.loads((run / "config.json").read_text())["config"]
+    assert (config["reward"]["obs"], config["reward"]["network"], config["aux"]) == ("pixels", "saf", aux)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["steps"] == 250 and summary["feedback_labelled"] == 10
+    sessions = read_csv(run / "sessions.csv")
+    assert len(sessions) == 1 and 0.0 <= float(sessions[0]["reward/accuracy"]) <= 1.0
+    prefix = {"none": None, "reed-contrastive": "reed", "reed-distillation": "reed"}.get(aux, "image_aug")
+    if prefix is None:
+        assert not any(key.startswith(("reed/", "image_aug/")) for key in sessions[0])
+    else:
+        for key in ("train_loss", "holdout_loss", "embedding_std"):
+            assert np.isfinite(float(sessions[0][f"{prefix}/{key}"])), key
+    # the labelled segments' frames are in the durable log: RGB for DMC, grayscale for MetaWorld
+    channels = 3 if task == "walker-walk" else 1
+    dataset = PreferenceDataset.open(run / "preferences.log")
+    assert dataset.frame_shape == (channels, 50, 50)
+    frames_1, *_ = dataset.training_arrays(frames=True)
+    assert frames_1.shape == (10, 10, channels, 50, 50) and frames_1.dtype == np.uint8
+    assert frames_1.std() > 5  # rendered scenes, not blank buffers
+    # the checkpoint holds the frame store (one frame per step + one per episode end)
+    checkpoint = run / "checkpoints" / (run / "checkpoints" / "LATEST").read_text().strip()
+    assert (checkpoint / "buffer" / "frames" / "frames.npy").is_file()

@@ -117,3 +117,30 @@ def test_bad_inputs_raise():
         _encoder(image_size=10)
     with pytest.raises(TypeError):
         EnsembleConvEncoder(E, C, HIDDEN, EMBED)  # no generator
+
+
+def test_normalize_standardises_the_scaled_frames_and_grayscale_uses_luma_stats():
+    from reedrl.nn.conv import IMAGENET_MEAN, IMAGENET_STD, imagenet_normalization
+
+    plain, normalised = _encoder(seed=3), _encoder(seed=3, normalize=imagenet_normalization(C))
+    frames = torch.randint(0, 256, (6, C, SIDE, SIDE), dtype=torch.uint8, generator=torch.Generator().manual_seed(4))
+    mean = torch.tensor(IMAGENET_MEAN)[:, None, None]
+    std = torch.tensor(IMAGENET_STD)[:, None, None]
+    expected = plain((frames.float() / 255 - mean) / std)
+    torch.testing.assert_close(normalised(frames), expected)
+    assert not torch.allclose(normalised(frames), plain(frames))
+    (gray_mean,), (gray_std,) = imagenet_normalization(1)
+    assert gray_mean == pytest.approx(0.299 * 0.485 + 0.587 * 0.456 + 0.114 * 0.406)
+    assert gray_std == pytest.approx(0.299 * 0.229 + 0.587 * 0.224 + 0.114 * 0.225)
+    with pytest.raises(ConfigError, match="normalize"):
+        _encoder(normalize=((0.5,), (0.5,)))  # one value for three channels
+
+
+def test_generator_none_leaves_initialisation_to_the_owner():
+    with torch.device("meta"):
+        encoder = EnsembleConvEncoder(E, C, HIDDEN, EMBED, SIDE, generator=None)
+    encoder.to_empty(device="cpu")
+    encoder.reset_parameters(torch.Generator().manual_seed(0))
+    reference = _encoder(seed=0)
+    for a, b in zip(encoder.parameters(), reference.parameters(), strict=True):
+        torch.testing.assert_close(a, b)

@@ -98,3 +98,53 @@ def test_state_dict_roundtrip_continues_identically():
     a = hook_a.before_reward_update(context(buffer, ensemble_a, 1))
     b = hook_b.before_reward_update(context(buffer, ensemble_b, 1))
     assert a["reed/holdout_loss"] == b["reed/holdout_loss"]
+
+
+# ---------------------------------------------------------------------- image observations
+from reedrl.reed.spr import ImageSPRHeads  # noqa: E402
+from tests.reed.pixel_fixtures import frame_buffer, pixel_ensemble  # noqa: E402
+
+
+def pixel_hook(objective: str, **overrides) -> tuple[REEDHook, RewardEnsemble]:
+    ensemble = pixel_ensemble()
+    config = REEDConfig(**{"epochs": 2, "batch_size": 32, "optimizer": "adam", "lr": 1e-3, "comparison_units": 8,
+                           "comparison_hidden": 16, **overrides})
+    return REEDHook(config, objective, ensemble, torch.Generator().manual_seed(1)), ensemble
+
+
+def pixel_context(buffer: ReplayBuffer, ensemble: RewardEnsemble, session: int = 0) -> SessionContext:
+    return SessionContext(0, session, buffer, ensemble, PreferenceDataset.in_memory(2, 2, 5), np.random.default_rng(session))
+
+
+@pytest.mark.parametrize("objective", ["distillation", "contrastive"])
+def test_reed_on_frames_pairs_frame_t_with_frame_t_plus_k_and_trains_shared_modules(objective):
+    hook, ensemble = pixel_hook(objective, k=5)
+    assert isinstance(hook.heads, ImageSPRHeads)
+    buffer = frame_buffer()  # 4 episodes of 60 steps, the last one still running
+    index, target = buffer.future_pairs(5)
+    source = hook.task.source(buffer, torch.device("cpu"))
+    # the newest transition's next frame is not stored yet: its pair is left out
+    assert len(source) == len(index) - 1 == 4 * 56 + (10 - 4) - 1
+    frames, actions, next_frames = source.rows(np.arange(len(source)))
+    assert frames.dtype == torch.uint8 and frames.shape == (len(source), 1, 24, 24)  # uint8 until the encoder
+    t = frames[:, 0, 0, 0].long()
+    np.testing.assert_array_equal(next_frames[:, 0, 0, 0].long(), (t + 5) % 256)  # frame_{t+k}
+    np.testing.assert_array_equal(actions.numpy(), buffer.actions[index[:-1]])
+
+    head = [p.detach().clone() for p in ensemble.network.head_parameters()]
+    shared = [p.detach().clone() for p in ensemble.network.shared_parameters()]
+    metrics = hook.before_reward_update(pixel_context(buffer, ensemble))
+    assert all(torch.equal(a, b) for a, b in zip(head, ensemble.network.head_parameters(), strict=True))
+    assert all(not torch.equal(a, b) for a, b in zip(shared, ensemble.network.shared_parameters(), strict=True))
+    assert metrics["reed/transitions"] == len(source)
+    for key in ("reed/holdout_loss", "reed/embedding_std", "reed/consecutive_cosine", "reed/train_loss"):
+        assert np.isfinite(metrics[key]), key
+
+
+def test_reed_on_frames_improves_its_held_out_consistency():
+    hook, ensemble = pixel_hook("distillation", epochs=3, k=1)
+    buffer = frame_buffer(end_with_episode=True)
+    first = hook.before_reward_update(pixel_context(buffer, ensemble, 0))["reed/holdout_loss"]
+    for session in range(1, 3):
+        last = hook.before_reward_update(pixel_context(buffer, ensemble, session))["reed/holdout_loss"]
+    assert last < first - 0.05, (first, last)

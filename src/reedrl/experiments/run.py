@@ -168,8 +168,11 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
                 state = _restore(parts, saved)
             except (OSError, KeyError, RuntimeError, ValueError, EOFError) as exc:
                 raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({exc})") from None
-        for filename in ("eval.csv", "episodes.csv", "sessions.csv"):
+        for filename in ("eval.csv", "episodes.csv"):
             run_dir.truncate_csv(filename, state.step)
+        # A feedback session at the checkpoint's step runs after the checkpoint was taken (the
+        # loop checkpoints at the episode boundary first): its row is produced again.
+        run_dir.truncate_csv("sessions.csv", state.step - 1)
 
     logger = RunLogger(run_dir.path, purge_step=state.step if resume else None)
     bar = _Progress(config, state.step, progress)

@@ -151,16 +151,20 @@ class EnsembleConvEncoder(nn.Module):
             x = (x - mean[:, None, None]) / std[:, None, None]
         num = x.shape[-4]
         if shared:
+            x = _cpu_channels_last(x)
             # Every member sees the same input: one ungrouped conv to all E*hidden outputs is
             # the same as stacking E copies and grouping, without the copies.
             x = F.conv2d(x, self.conv_weights[0], self.conv_biases[0])
         else:
             # (E, N, C, H, W) -> (N, E*C, H, W): channel group e is member e's frames.
             x = x.transpose(0, 1).reshape(num, self.num_members * self.in_channels, *shape[1:])
+            x = _cpu_channels_last(x)
             x = F.conv2d(x, self.conv_weights[0], self.conv_biases[0], groups=self.num_members)
-        x = F.max_pool2d(F.relu(x), _POOL)
+        # ReLU and max commute (ReLU is monotone), so pooling first gives the listing's
+        # MaxPool(ReLU(conv)) exactly, with the ReLU on a quarter of the values.
+        x = F.relu(F.max_pool2d(x, _POOL))
         for weight, bias in zip(self.conv_weights[1:], self.conv_biases[1:], strict=True):
-            x = F.max_pool2d(F.relu(F.conv2d(x, weight, bias, groups=self.num_members)), _POOL)
+            x = F.relu(F.max_pool2d(F.conv2d(x, weight, bias, groups=self.num_members), _POOL))
         # (N, E*hidden, h, w) -> (E, N, hidden*h*w), flattened per member as torch.flatten would.
         x = x.reshape(num, self.num_members, self.conv_out_size).transpose(0, 1)
         x = torch.baddbmm(self.linear_bias, x, self.linear_weight)
@@ -172,6 +176,13 @@ class EnsembleConvEncoder(nn.Module):
             f"hidden_channels={self.hidden_channels}, embed={self.embed_size}, "
             f"image_size={self.image_size}, normalize={self.normalize is not None}"
         )
+
+
+def _cpu_channels_last(x: torch.Tensor) -> torch.Tensor:
+    """On CPU, NHWC memory: oneDNN's native layout, measured ~2x faster here for these convs
+    and pools than NCHW (the layers keep it; values and shapes are unchanged). Accelerators
+    keep the default layout (not measured)."""
+    return x.contiguous(memory_format=torch.channels_last) if x.device.type == "cpu" else x
 
 
 def _uniform_(tensor: torch.Tensor, bound: float, generator: torch.Generator) -> None:

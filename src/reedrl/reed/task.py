@@ -155,7 +155,12 @@ class REEDHook(LoopHook):
             rows = holdout[: task.holdout_limit]
             size = task.holdout_batch or len(rows)
             self.network.eval()
-            self.heads.eval()
+            # The heads stay in training mode: the image heads' BatchNorm running statistics
+            # lag the batch statistics the task trains (and builds its targets) with by far
+            # (momentum 0.1 over a few dozen steps an update), and nothing else reads them.
+            # They are put back afterwards, so evaluating changes nothing. (The state heads
+            # have no mode-dependent layers.)
+            buffers = [b.detach().clone() for b in self.heads.buffers()]
             losses, first = [], None
             with torch.no_grad():
                 for start in range(0, len(rows) - 1, size):
@@ -165,6 +170,8 @@ class REEDHook(LoopHook):
                 assert first is not None
                 metrics[f"{prefix}/holdout_loss"] = sum(losses) / len(losses)
                 metrics.update(task.diagnostics(self.network, first))
+                for buffer, saved in zip(self.heads.buffers(), buffers, strict=True):
+                    buffer.copy_(saved)
         if cfg.freeze_encoder:
             self._set_shared_trainable(False)
         metrics[f"{prefix}/seconds"] = time.perf_counter() - started

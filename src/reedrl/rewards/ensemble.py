@@ -382,7 +382,7 @@ class RewardEnsemble(nn.Module):
         if config.obs == "pixels":
             self.obs_shape: tuple[int, ...] = _frame_shape(obs_dim)
         elif not isinstance(obs_dim, int) or obs_dim < 1:
-            raise ConfigError(f"obs_dim: must be a positive integer, got {obs_dim!r}")
+            raise ConfigError(f"obs_dim: reward.obs=state takes a positive state width, got {obs_dim!r}")
         else:
             self.obs_shape = (obs_dim,)
         if not isinstance(act_dim, int) or act_dim < 1:
