@@ -196,6 +196,8 @@ def test_end_to_end_pixel_reward_runs(tmp_path, task, aux):
     frames_1, *_ = dataset.training_arrays(frames=True)
     assert frames_1.shape == (10, 10, channels, 50, 50) and frames_1.dtype == np.uint8
     assert frames_1.std() > 5  # rendered scenes, not blank buffers
+    listed = run_cli("preferences", str(run))
+    assert listed.returncode == 0 and f"{channels}x50x50 uint8" in listed.stdout, listed.stdout
     # the checkpoint holds the frame store (one frame per step + one per episode end)
     checkpoint = run / "checkpoints" / (run / "checkpoints" / "LATEST").read_text().strip()
     assert (checkpoint / "buffer" / "frames" / "frames.npy").is_file()

@@ -46,7 +46,8 @@ class LoopHook:
         return {}
 
     def relabel_fn(self, context: SessionContext) -> RewardFunction | None:
-        """A reward function to relabel the buffer with instead of the ensemble mean."""
+        """A reward function to relabel the buffer with instead of the ensemble mean. It is
+        given what the reward model observes: states, or uint8 frames for a pixel reward model."""
         return None
 
     def state_dict(self) -> dict:

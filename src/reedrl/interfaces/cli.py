@@ -143,6 +143,8 @@ def _preferences(args: argparse.Namespace) -> int:
         f"({int(np.sum(labels == 1.0))} first, {int(np.sum(labels == 0.0))} second, "
         f"{int(np.sum(labels == 0.5))} equal, {int(np.isnan(labels).sum())} skipped)"
     )
+    if dataset.frame_shape is not None:
+        print("with the frames of every segment step: " + "x".join(str(d) for d in dataset.frame_shape) + " uint8")
     if args.export:
         dataset.export_npz(Path(args.export))
         print(f"exported: {args.export}")
