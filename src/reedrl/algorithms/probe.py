@@ -25,6 +25,7 @@ class RewardProbe(LoopHook):
             raise ValueError(f"probe size must be positive, got {size}")
         self.size, self.rng = size, rng
         self.obs: np.ndarray | None = None
+        """The probe's observations: states, or uint8 frames for a pixel reward model."""
         self.actions: np.ndarray | None = None
         self.latest: np.ndarray | None = None
         """Predictions of the last reward update (read by the run's logger)."""
@@ -33,7 +34,12 @@ class RewardProbe(LoopHook):
         if self.obs is None:
             available = len(context.buffer)
             rows = np.sort(self.rng.choice(available, size=min(self.size, available), replace=False))
-            self.obs = context.buffer.obs[rows].copy()
+            frames = context.buffer.frames
+            if context.reward_model.observes_frames:  # a pixel reward scores the rows' frames
+                assert frames is not None
+                self.obs = frames.frames(rows).copy()
+            else:
+                self.obs = context.buffer.obs[rows].copy()
             self.actions = context.buffer.actions[rows].copy()
         assert self.actions is not None
         previous = self.latest

@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-from reedrl.errors import RunDirectoryError
+from reedrl.errors import ConfigError, RunDirectoryError
 from reedrl.experiments.config import RunConfig
 from reedrl.rewards import RewardEnsemble
 
@@ -56,16 +56,27 @@ def check_reward_source(config: RunConfig) -> dict[str, Any]:
     task = meta["config"]["task"]
     if task != config.task:
         raise RunDirectoryError(f"reward_from={config.reward_from} learned a reward for {task}, not for {config.task}")
+    observes = (meta["config"].get("reward") or {}).get("obs", "state")
+    if observes != config.reward.obs:
+        raise ConfigError(
+            f"reward_from={config.reward_from} is a reward on {observes} observations: "
+            f"set reward.obs={observes} (--reward-obs {observes}) so this run feeds it {observes}"
+        )
     return meta
 
 
-def load_frozen_reward(config: RunConfig, device: torch.device) -> RewardEnsemble:
-    """The source run's final reward model on ``device``, in eval mode, with no trainable parameter."""
+def load_frozen_reward(
+    config: RunConfig, device: torch.device, frame_shape: tuple[int, int, int] | None = None
+) -> RewardEnsemble:
+    """The source run's final reward model on ``device``, in eval mode, with no trainable parameter.
+
+    ``frame_shape`` is the shape of this run's frames when the reward observes pixels."""
     meta = check_reward_source(config)
     source = RunConfig.from_dict(meta["config"])
     payload = torch.load(Path(config.reward_from) / REWARD_MODEL_FILE, map_location=device, weights_only=False)
+    observation = frame_shape if source.reward.obs == "pixels" else payload["obs_dim"]
     model = RewardEnsemble(
-        payload["obs_dim"], payload["act_dim"], source.reward, device=device, generator=torch.Generator(device=device)
+        observation, payload["act_dim"], source.reward, device=device, generator=torch.Generator(device=device)
     )
     model.load_state_dict(payload["state_dict"])
     model.requires_grad_(False)

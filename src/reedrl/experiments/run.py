@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from reedrl.algorithms.probe import PROBE_FILE, RewardProbe
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
+from reedrl.envs import pixels as pixel_envs
 from reedrl.errors import RunDirectoryError
 from reedrl.experiments.config import RunConfig
 from reedrl.experiments.logger import RunLogger
@@ -41,6 +43,9 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
     device = resolve_device(config.device)
     if config.threads:
         torch.set_num_threads(config.threads)
+    pixels = config.renders_frames
+    if pixels:
+        pixel_envs.default_gl_backend()  # no effect once dm_control/mujoco are imported
     # Same construction seed for both: it fixes what the task is (a MetaWorld env's goal);
     # the episodes differ through their reset seeds.
     env_seed = derive_seed(config.seed, "env")
@@ -48,23 +53,29 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
     eval_env = make_env(config.task, seed=env_seed, episode_length=config.episode_length)
     obs_dim = int(env.observation_space.shape[0])
     act_dim = int(env.action_space.shape[0])
+    # A pixel reward model sees frames of the training env; the policy still acts on state.
+    frames = pixel_envs.frame_shape(config.task, config.pixels.size) if pixels else None
     agent = SACAgent(obs_dim, act_dim, config.sac, device=device, generator=torch_generator(config.seed, "sac", device=device))
     parts = LoopComponents(
         config=config,
         env=env,
         eval_env=eval_env,
         agent=agent,
-        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity),
+        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, frame_shape=frames),
         device=device,
         rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
     )
     if config.reward_from is not None:
-        parts.frozen_reward = load_frozen_reward(config, device)
+        parts.frozen_reward = load_frozen_reward(config, device, frames)
+    if pixels:
+        parts.render_frame = functools.partial(
+            pixel_envs.render_frame, size=config.pixels.size, shadows=config.pixels.shadows
+        )
     if config.algo == "pebble":
         pebble = config.pebble
         parts.entropy = StateEntropyReward(k=5, device=device)
         parts.reward_model = RewardEnsemble(
-            obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
+            frames or obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
         )
         parts.reward_trainer = PreferenceRewardTrainer(parts.reward_model, config.reward, rng=numpy_generator(config.seed, "reward-trainer"))
         parts.teacher = make_teacher(
@@ -75,18 +86,24 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
             **pebble.teacher_overrides,
         )
         parts.sampler = make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
-        if config.reed_objective is not None:
+        if config.aux_task is not None:
             from reedrl.reed.task import REEDHook
 
+            assert config.aux_objective is not None
             parts.hooks.append(
-                REEDHook(config.reed, config.reed_objective, parts.reward_model, torch_generator(config.seed, "reed", device=device))
+                REEDHook(
+                    config.reed, config.aux_objective, parts.reward_model, torch_generator(config.seed, "reed", device=device),
+                    task=config.aux_task,
+                )
             )
         if pebble.reward_probe_size > 0:
             parts.hooks.append(RewardProbe(pebble.reward_probe_size, parts.rngs["probe"]))
         if resume and run_dir.preferences_path.exists():
             parts.preferences = PreferenceDataset.open(run_dir.preferences_path)
         else:
-            parts.preferences = PreferenceDataset.create(run_dir.preferences_path, obs_dim, act_dim, pebble.segment_length)
+            parts.preferences = PreferenceDataset.create(
+                run_dir.preferences_path, obs_dim, act_dim, pebble.segment_length, frame_shape=frames
+            )
     return parts
 
 
@@ -162,8 +179,12 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
                 state = _restore(parts, saved)
             except (OSError, KeyError, RuntimeError, ValueError, EOFError) as exc:
                 raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({exc})") from None
-        for filename in ("eval.csv", "episodes.csv", "sessions.csv", PROBE_FILE):
+        for filename in ("eval.csv", "episodes.csv"):
             run_dir.truncate_csv(filename, state.step)
+        # A feedback session at the checkpoint's step runs after the checkpoint was taken (the
+        # loop checkpoints at the episode boundary first): its row is produced again.
+        for filename in ("sessions.csv", PROBE_FILE):
+            run_dir.truncate_csv(filename, state.step - 1)
 
     logger = RunLogger(run_dir.path, purge_step=state.step if resume else None)
     probe = next((h for h in parts.hooks if isinstance(h, RewardProbe)), None)
@@ -248,6 +269,8 @@ def check_components(config: RunConfig) -> None:
     resolve_device(config.device)
     if config.reward_from is not None:
         check_reward_source(config)
+    if config.renders_frames:
+        pixel_envs.frame_shape(config.task, config.pixels.size)  # suites without frames (toy) fail here
     if config.algo == "pebble":
         pebble = config.pebble
         episode_length = make_env(config.task, seed=0, episode_length=config.episode_length).episode_length
