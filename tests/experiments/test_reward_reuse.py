@@ -96,3 +96,25 @@ def test_bad_reward_sources_are_named(source_run, tmp_path):
         check_components(resolve_config(TASK, algo="sac", overrides={"reward_from": str(tmp_path / "nowhere")}))
     with pytest.raises(RunDirectoryError, match="not for dmc/walker-walk"):
         check_components(resolve_config("walker-walk", algo="sac", overrides={"reward_from": str(source)}))
+
+
+def test_a_pixel_reward_is_reused_on_frames(tmp_path):
+    from tests.conftest import run_cli
+    from tests.interfaces.test_cli import PIXEL_TINY
+
+    out = tmp_path / "runs"
+    source = run_cli("train", "walker-walk", "--reward-obs", "pixels", "--out", str(out), "--name", "source", "--no-progress", *PIXEL_TINY)
+    assert source.returncode == 0, source.stderr[-3000:]
+    with open(out / "source" / "reward_probe.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == 1  # the probe scores frames with the pixel reward
+    args = ["train", "walker-walk", "--algo", "sac", "--reward-from", str(out / "source"), "--out", str(out), "--no-progress", *PIXEL_TINY]
+    refused = run_cli(*args)
+    assert refused.returncode == 2 and "set reward.obs=pixels" in refused.stderr
+    reused = run_cli(*args, "--reward-obs", "pixels", "--name", "reuse")
+    assert reused.returncode == 0, reused.stderr[-3000:]
+    run_dir = RunDirectory.open(out / "reuse")
+    replay = ReplayBuffer.load(run_dir.latest_checkpoint() / "buffer")
+    n = len(replay)
+    frozen = load_frozen_reward(run_dir.config, torch.device("cpu"), replay.frames.frame_shape)
+    expected = frozen.predict(replay.frames.frames(np.arange(n)), replay.actions[:n])
+    np.testing.assert_allclose(replay.rewards[:n], expected, rtol=1e-4, atol=1e-5)
