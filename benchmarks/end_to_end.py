@@ -13,7 +13,9 @@ reward training, relabel) and joint training between them -- and measures
   measured buffer to the buffer each of the protocol's sessions sees. The projection is labelled
   as such; the windows are measured.
 
-Writes ``benchmarks/results/end_to_end.json`` with the machine description.
+Writes ``benchmarks/results/end_to_end.json`` with the machine description;
+``benchmarks/throughput.py`` records the same figures (section ``end_to_end``) beside the
+hot-path figures.
 """
 
 from __future__ import annotations
@@ -131,18 +133,12 @@ def project(full, phases: dict[str, float], sessions: list[dict[str, float]]) ->
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="shorter windows (noisier)")
-    parser.add_argument("--setting", choices=["cpu-mini", "paper"], action="append", help="default: both")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "end_to_end.json"))
-    args = parser.parse_args()
-    from throughput import machine  # benchmarks/ is the script's folder
-
+def measure_all(quick: bool = False, which: list[str] | None = None) -> dict[str, dict[str, Any]]:
+    """Every (setting, method) figure; prints a summary line of each."""
     default_threads = torch.get_num_threads()
-    windows = {"cpu-mini": 500 if args.quick else 1000, "paper": 100 if args.quick else 200}
+    windows = {"cpu-mini": 500 if quick else 1000, "paper": 100 if quick else 200}
     figures: dict[str, dict[str, Any]] = {}
-    for setting in args.setting or ["cpu-mini", "paper"]:
+    for setting in which or ["cpu-mini", "paper"]:
         overrides = settings()[setting]
         for method in ("none", "reed-contrastive"):
             name = f"{setting}/{'pebble' if method == 'none' else 'pebble+' + method}"
@@ -159,6 +155,19 @@ def main() -> None:
             )
             share = ", ".join(f"{k} {100 * v:.0f}%" for k, v in p["share"].items())
             print(f"{'':32s} projected full run: {p['total_hours']:.2f} h, {p['env_steps_per_s']:.1f} steps/s; {share}")
+    torch.set_num_threads(default_threads)
+    return figures
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter windows (noisier)")
+    parser.add_argument("--setting", choices=["cpu-mini", "paper"], action="append", help="default: both")
+    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "end_to_end.json"))
+    args = parser.parse_args()
+    from throughput import machine  # benchmarks/ is the script's folder
+
+    figures = measure_all(args.quick, args.setting)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": machine(), "figures": figures, "quick": args.quick, "date": time.strftime("%Y-%m-%d %H:%M:%S")}, indent=2))

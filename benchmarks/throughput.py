@@ -164,7 +164,7 @@ def main() -> None:
     parser.add_argument("--only", nargs="+", metavar="NAME", help="measure only these figures (section names: "
                         "sac, unsup, relabel, select, reward_pass, reed, reed_image); merge into --out")
     args = parser.parse_args()
-    sections = ("sac", "unsup", "relabel", "select", "reward_pass", "reed", "reed_image")
+    sections = ("sac", "unsup", "relabel", "select", "reward_pass", "reed", "reed_image", "end_to_end")
     if args.only and not set(args.only) <= set(sections):
         parser.error(f"--only: unknown section(s) {sorted(set(args.only) - set(sections))}; valid: {', '.join(sections)}")
 
@@ -273,6 +273,12 @@ def main() -> None:
         reed_state_figures(record, reward_config, device, rng, min_time)
     if wanted("reed_image"):
         reed_image_figures(record, reward_config, device, rng, min_time)
+    if wanted("end_to_end"):
+        # Whole-loop env steps/s per phase at the cpu-mini and paper walker settings (end_to_end.py)
+        import end_to_end
+
+        for name, figure in end_to_end.measure_all(args.quick).items():
+            figures[f"end_to_end/{name}"] = {**figure, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 
     # The peak drifts on a shared machine: take the better of the two measurements, so the
     # roofline percentages are conservative.
