@@ -165,12 +165,10 @@ PIXEL_TINY = [
 
 @pytest.mark.parametrize(
     "task,aux",
-    [  # every --aux choice once, over both suites
-        ("walker-walk", "none"),
-        ("walker-walk", "reed-contrastive"),
-        ("walker-walk", "image-aug-distillation"),
-        ("button-press", "reed-distillation"),  # the command
-        ("button-press", "image-aug-contrastive"),
+    [  # every --aux choice on both suites
+        (task, aux)
+        for task in ("walker-walk", "button-press")  # button-press + reed-distillation: the command
+        for aux in ("none", "reed-distillation", "reed-contrastive", "image-aug-distillation", "image-aug-contrastive")
     ],
 )
 def test_end_to_end_pixel_reward_runs(tmp_path, task, aux):
