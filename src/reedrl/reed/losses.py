@@ -18,6 +18,8 @@ from reedrl.errors import ConfigError
 
 _EPS = 1e-8
 """Norm floor of the cosine similarity (torch's ``cosine_similarity`` default)."""
+_EXP_FLOOR = 30.0
+"""Shifted logits below -30 contribute < 2N e^-30 relative to a sum >= 1: far below fp32 eps."""
 
 
 def distillation_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -55,11 +57,15 @@ def contrastive_loss(
     vectors = F.normalize(torch.cat([pred3, target3.detach()], dim=1), dim=-1, eps=_EPS)
     logits = torch.bmm(vectors, vectors.transpose(1, 2)) / tau  # (E, 2N, 2N)
     self_mask = torch.eye(2 * rows, dtype=torch.bool, device=logits.device)
-    logits = logits.masked_fill(self_mask, float("-inf"))
     partner = torch.cat([torch.arange(rows, 2 * rows), torch.arange(rows)]).to(logits.device)
     positive = logits.gather(-1, partner.view(1, -1, 1).expand(num, -1, 1)).squeeze(-1)
-    # logsumexp keeps exp(cos / 0.005) (up to e^200) finite.
-    per_anchor = torch.logsumexp(logits, dim=-1) - positive  # (E, 2N)
+    # logsumexp over k != j, shifted by the row max so exp(cos / 0.005) (up to e^200) stays
+    # finite. Terms below e^-_EXP_FLOOR of the max cannot change the fp32 sum (>= 1), and
+    # clamping them keeps exp off its very slow underflow path (40x at tau = 0.005 on CPU).
+    others = logits.masked_fill(self_mask, float("-inf"))
+    row_max = others.amax(dim=-1, keepdim=True).detach()
+    weights = (others - row_max).clamp(min=-_EXP_FLOOR).exp().masked_fill(self_mask, 0.0)
+    per_anchor = row_max.squeeze(-1) + weights.sum(dim=-1).log() - positive  # (E, 2N)
     return per_anchor.mean(dim=-1).sum()
 
 
