@@ -328,3 +328,26 @@ def test_final_returns_table_has_sac_in_every_row_of_its_task(report):
     assert pebble_500.n == 2 and pebble_500.mean == pytest.approx(0.6 * WALKER_REF[-1])
     assert (("dmc/walker-walk", 500), "SAC") in table.bold  # the reference beats every learned reward here
     assert table.cell(("dmc/walker-walk", 500), "SAC (reused PEBBLE)") is None  # reuse runs have their own table
+
+
+def test_from_step_leaves_early_evaluations_out_of_the_normalised_return(runs_dir):
+    # PEBBLE oracle-500 seeds are 0.5 and 0.7 of the reference at every step: unchanged; the
+    # REED seed with an extra step (40k) the reference lacks is unaffected too.
+    late = build_report(runs_dir, from_step=STEPS[-1])
+    cell = late.main.cell(("dmc/walker-walk", 500), "PEBBLE")
+    assert cell.mean == pytest.approx(0.6) and cell.n == 2
+    assert f"over the evaluation steps from {STEPS[-1]}" in late.main.caption
+    assert "over the evaluation steps from" not in build_report(runs_dir).main.caption
+    # after the last shared step nothing is left: the runs are named, not silently scored
+    none_left = build_report(runs_dir, from_step=STEPS[-1] + 1)
+    assert not none_left.main.cell(("dmc/walker-walk", 500), "PEBBLE").available
+    assert any("walker-pebble-s0" in note and "no evaluation step in common" in note for note in none_left.notes)
+
+
+def test_from_step_drops_the_early_points_that_dominate_short_runs(tmp_path):
+    write_run(tmp_path, "sac-s0", sac(seed=0), [10.0, 100.0, 100.0])
+    write_run(tmp_path, "pebble-s0", pebble(seed=0), [60.0, 50.0, 50.0])
+    every_step = build_report(tmp_path).main.cell(("dmc/walker-walk", 500), "PEBBLE")
+    late = build_report(tmp_path, from_step=STEPS[1]).main.cell(("dmc/walker-walk", 500), "PEBBLE")
+    assert every_step.mean == pytest.approx((6.0 + 0.5 + 0.5) / 3)
+    assert late.mean == pytest.approx(0.5)

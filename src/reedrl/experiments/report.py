@@ -502,8 +502,11 @@ class Table:
             self.bold.update(key for key, cell in cells if format(cell.mean, self.number_format) == shown)
 
 
-def _learned_scores(runs: list[Run], references: dict[str, Curve], problems: list[str]) -> dict[tuple, Cell]:
-    """Normalised return Cell per (task, feedback, teacher, method) of learned and reuse runs."""
+def _learned_scores(
+    runs: list[Run], references: dict[str, Curve], problems: list[str], from_step: int = 0
+) -> dict[tuple, Cell]:
+    """Normalised return Cell per (task, feedback, teacher, method) of learned and reuse runs,
+    over the evaluation steps >= ``from_step`` that the run and its reference share."""
     groups: dict[tuple, list[Run]] = defaultdict(list)
     for run in runs:
         if run.kind != "reference":
@@ -517,6 +520,8 @@ def _learned_scores(runs: list[Run], references: dict[str, Curve], problems: lis
         values = []
         for run in members:
             common, run_index, ref_index = np.intersect1d(run.steps, reference.steps, return_indices=True)
+            late = common >= from_step
+            common, run_index, ref_index = common[late], run_index[late], ref_index[late]
             if common.size == 0:
                 problems.append(
                     f"{run.name}: no evaluation step in common with the SAC reference of {run.task} "
@@ -537,7 +542,7 @@ def _span(steps: np.ndarray) -> str:
     return f"{steps[0]}..{steps[-1]}" if steps.size else "none in common between its seeds"
 
 
-def main_table(scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable[str] = ()) -> Table:
+def main_table(scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable[str] = (), from_step: int = 0) -> Table:
     """Paper Table 1: rows (task, feedback), one column per learned-reward method (but those in
     ``exclude``: the reuse runs), best in bold, and a Mean row over the rows (for the methods
     with a value in every row)."""
@@ -548,7 +553,9 @@ def main_table(scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable
         fixed={"teacher": teacher or ""},
         caption=(
             f"Mean (s.d.) over seeds of the normalised return (paper Eq. 6) with the {teacher} teacher, "
-            "relative to SAC on the ground-truth reward of the same task. The best result of each row is in bold."
+            "relative to SAC on the ground-truth reward of the same task"
+            + (f", over the evaluation steps from {from_step}" if from_step else "")
+            + ". The best result of each row is in bold."
         ),
     )
     table.rows = sorted({(k[0], k[1]) for k in keys}, key=_row_key)
@@ -757,7 +764,9 @@ class Report:
         return panels
 
 
-def build_report(root: Path, teacher: str | None = None, strict: bool = False, include_unfinished: bool = False) -> Report:
+def build_report(
+    root: Path, teacher: str | None = None, strict: bool = False, include_unfinished: bool = False, from_step: int = 0
+) -> Report:
     """Discover the runs under ``root`` and compute every table.
 
     ``teacher``: the main table's teacher (default: oracle when present, else the most common).
@@ -769,7 +778,7 @@ def build_report(root: Path, teacher: str | None = None, strict: bool = False, i
     normalised_tasks = sorted({r.task for r in runs if r.kind != "reference"}, key=task_key)
     missing = [task for task in normalised_tasks if task not in references]
     problems = [missing_reference_note(task) for task in missing]
-    scores = _learned_scores(runs, references, problems)
+    scores = _learned_scores(runs, references, problems, from_step)
     if strict and problems:
         raise ReportError("; ".join(problems))
     notes = problems + notes
@@ -788,7 +797,7 @@ def build_report(root: Path, teacher: str | None = None, strict: bool = False, i
             notes.append(f"the SAC reference runs of {task} have no evaluation step in common")
     return Report(
         root=Path(root), runs=runs, notes=notes, teacher=teacher, teachers=teachers, references=references,
-        missing_references=missing, scores=scores, main=main_table(scores, teacher, reused),
+        missing_references=missing, scores=scores, main=main_table(scores, teacher, reused, from_step),
         final=final_return_table(runs, teacher),
         by_teacher=teacher_table(scores, teachers, reused) if len(teachers) > 1 else None,
         stability=stability_table(runs), reuse=reuse_table(scores, runs),

@@ -130,10 +130,9 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
         f"teachers: {', '.join(str(t) for t in report.teachers) or '-'}.",
         "",
     ]
-    if report.notes:
-        lines += ["**Notes** (see the end of this report):", ""]
-        lines += [f"- {note}" for note in report.notes if note.startswith("no ground-truth SAC runs")]
-        lines.append("")
+    missing_notes = [note for note in report.notes if note.startswith("no ground-truth SAC runs")]
+    if missing_notes:
+        lines += ["**Notes** (see the end of this report):", "", *(f"- {note}" for note in missing_notes), ""]
     lines += ["## Normalised returns", "", report.main.caption, "", to_markdown(report.main)]
     for task in report.missing_references:
         lines += [f"*{missing_reference_note(task)}.*", ""]

@@ -75,6 +75,8 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("--teacher", help="teacher of the main table and curves (default: oracle, else the most common)")
     report.add_argument("--strict", action="store_true", help="a missing SAC reference (or unalignable run) is an error")
     report.add_argument("--include-unfinished", action="store_true", help="also report runs without summary.json")
+    report.add_argument("--from-step", type=int, default=0, metavar="STEP",
+                        help="normalised returns over the evaluation steps >= STEP only (default: all, as Eq. 6)")
     return parser
 
 
@@ -174,7 +176,8 @@ def _report_runs(args: argparse.Namespace) -> int:
     from reedrl.experiments.report import build_report
     from reedrl.experiments.report_render import write_report
 
-    report = build_report(Path(args.runs_dir), teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished)
+    report = build_report(Path(args.runs_dir), teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished,
+                          from_step=args.from_step)
     out = Path(args.out) if args.out else Path(args.runs_dir) / "report"
     write_report(report, out)
     print(f"{len(report.runs)} runs reported: {out / 'report.md'}")

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Writes the cpu-mini report into benchmarks/results/cpu-mini/ (tables, curves, stability) with
+# COMMAND.md: the commands, the commits of the runs, the machine and the compute time.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=benchmarks/results/cpu-mini
+# Eq. 6 over all evaluations (the paper) and from 10k: at 5k PEBBLE has only explored (and
+# SAC returns ~25), a ratio of ~6 that would dominate a 10-point curve.
+.venv/bin/python -m reedrl report runs/cpu-mini --out "$out"
+.venv/bin/python -m reedrl report runs/cpu-mini --out "$out/from-10k" --from-step 10000
+.venv/bin/python - "$out" <<'PY'
+import json, os, platform, sys, time
+from pathlib import Path
+out = Path(sys.argv[1])
+runs = [p.parent for p in Path("runs/cpu-mini").rglob("config.json") if "reedrl_run" in json.loads(p.read_text())]
+done = [r for r in runs if (r / "summary.json").is_file()]
+commits = sorted({json.loads((r / "config.json").read_text()).get("git_commit") or "unknown" for r in runs})
+hours = sum(json.loads((r / "summary.json").read_text())["wall_time_s"] for r in done) / 3600
+cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("model name")), platform.processor())
+(out / "COMMAND.md").write_text(f"""# cpu-mini: how these results were made
+
+```bash
+bash scripts/run-cpu-mini.sh        # reedrl sweep benchmarks/protocols/cpu-mini.yaml --workers 2 --threads 1
+bash scripts/report-cpu-mini.sh     # reedrl report runs/cpu-mini --out {out}  (and --from-step 10000 into {out}/from-10k)
+```
+
+- runs: {len(done)} finished of {len(runs)} started (the protocol has 20); unfinished runs are not in the tables
+- reedrl commits of the runs: {", ".join(c[:12] for c in commits)}
+- machine: {cpu}, {os.cpu_count()} logical cores, {platform.platform()}, Python {platform.python_version()}
+- compute: {hours:.2f} h of run wall time summed over the finished runs (2 runs at a time, 1 thread each)
+- report written: {time.strftime("%Y-%m-%d %H:%M:%S")}
+""")
+print(f"written: {out / 'COMMAND.md'}")
+PY
