@@ -21,6 +21,13 @@ def eval_rows(run):
         return [(r["step"], r["eval_return"], r["feedback_used"]) for r in csv.DictReader(f)]
 
 
+def assert_same_summary_and_evaluations(run, reference):
+    got, ref = (json.loads((r / "summary.json").read_text()) for r in (run, reference))
+    for key in ("steps", "episodes", "feedback_used", "feedback_labelled", "final_eval_return", "reward_accuracy"):
+        assert got[key] == ref[key], key
+    assert eval_rows(run) == eval_rows(reference)
+
+
 def labels(run):
     dataset = PreferenceDataset.open(run / "preferences.log")
     return dataset.num_queries, dataset.training_arrays()
@@ -58,11 +65,7 @@ def test_sigkill_then_resume_matches_the_uninterrupted_run(tmp_path, tiny_args, 
     resumed = run_cli("train", "--resume", str(victim), "--no-progress")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
 
-    ref_summary = json.loads((out / "ref" / "summary.json").read_text())
-    got_summary = json.loads((victim / "summary.json").read_text())
-    for key in ("steps", "episodes", "feedback_used", "feedback_labelled", "final_eval_return", "reward_accuracy"):
-        assert got_summary[key] == ref_summary[key], key
-    assert eval_rows(victim) == eval_rows(out / "ref")
+    assert_same_summary_and_evaluations(victim, out / "ref")
     assert (victim / "reward_probe.csv").read_text() == (out / "ref" / "reward_probe.csv").read_text()
     ref_count, ref_arrays = labels(out / "ref")
     got_count, got_arrays = labels(victim)
@@ -121,11 +124,7 @@ def test_pixel_run_killed_after_a_session_resumes_as_the_uninterrupted_run(tmp_p
 
     resumed = run_cli("train", "--resume", str(victim), "--no-progress")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    ref_summary = json.loads((out / "ref" / "summary.json").read_text())
-    got_summary = json.loads((victim / "summary.json").read_text())
-    for key in ("steps", "episodes", "feedback_used", "feedback_labelled", "final_eval_return", "reward_accuracy"):
-        assert got_summary[key] == ref_summary[key], key
-    assert eval_rows(victim) == eval_rows(out / "ref")
+    assert_same_summary_and_evaluations(victim, out / "ref")
     with open(victim / "sessions.csv", newline="") as a, open(out / "ref" / "sessions.csv", newline="") as b:
         drop = ("image_aug/seconds",)
         got = [{k: v for k, v in r.items() if k not in drop and not k.startswith("time/")} for r in csv.DictReader(a)]
