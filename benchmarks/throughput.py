@@ -3,8 +3,11 @@
 Not a test: run ``python benchmarks/throughput.py`` (``--quick`` for fewer repetitions). It
 prints a table and writes ``benchmarks/results/throughput.json`` with the machine
 description. ``--only NAME [NAME ...]`` measures just those figures and merges them into the
-existing file (the other figures keep their values; ``partial_updates`` records when). Roofline = (matmul FLOPs of the operation) / (fp32 matmul peak measured here);
-"% roofline" = roofline time / measured time.
+existing file (the other figures keep their values; ``partial_updates`` records when).
+Roofline = (matmul FLOPs of the operation) / (fp32 matmul peak measured here); "% roofline" =
+roofline time / measured time. The peak is the best 2048^3 matmul (either operand layout) of
+measurements taken before every section and at the end: on a shared machine it drifts by 20-30%,
+and taking the best keeps the percentages conservative.
 
 Reference (issue #2): B-Pref's code on this 2-core machine (peak ~82 GFLOP/s): 1.82 and 52 SAC
 updates/s; 0.60 unsupervised updates/s at 20k states; relabel 100k in 1.58 s; 50 disagreement
@@ -92,12 +95,16 @@ def seconds_per_call(fn: Callable[[], object], device: torch.device, min_time: f
 
 
 def matmul_peak(device: torch.device, min_time: float) -> float:
-    """fp32 GFLOP/s of a 2048^3 matmul (the roofline's denominator)."""
+    """fp32 GFLOP/s of a 2048^3 matmul, the faster of ``a @ b`` and ``a @ b.T`` (on CPU the
+    transposed layout, nn.Linear's, runs up to ~10% faster)."""
     n = 2048
     a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
     out = torch.empty(n, n, device=device)
-    t = seconds_per_call(lambda: torch.mm(a, b, out=out), device, min_time, rounds=5)
-    return 2 * n**3 / t / 1e9
+    best = min(
+        seconds_per_call(lambda: torch.mm(a, b, out=out), device, min_time / 2, rounds=3),
+        seconds_per_call(lambda: torch.mm(a, b.t(), out=out), device, min_time / 2, rounds=3),
+    )
+    return 2 * n**3 / best / 1e9
 
 
 def random_batch(batch: int, device: torch.device, rng: np.random.Generator) -> TransitionBatch:
@@ -176,25 +183,23 @@ def main() -> None:
     device = resolve_device(args.device)
     min_time = 1.0 if args.quick else 3.0
     rng = np.random.default_rng(0)
-    peak = matmul_peak(device, min_time)
-    print(f"fp32 matmul peak: {peak:.1f} GFLOP/s on {device}")
+    peaks = [matmul_peak(device, min_time)]
+    print(f"fp32 matmul peak: {peaks[0]:.1f} GFLOP/s on {device}")
     figures: dict[str, dict] = {}
 
     def record(name: str, seconds: float, flops: float, **extra: object) -> None:
-        roofline = flops / (peak * 1e9)
-        figures[name] = {
-            "seconds": seconds,
-            "per_s": 1.0 / seconds,
-            "gflop": flops / 1e9,
-            "roofline_seconds": roofline,
-            "roofline_pct": 100.0 * roofline / seconds,
-            **extra,
-            "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-        }
-        ref = BPREF_REFERENCE.get(name)
-        ref_text = f"  (B-Pref: {ref})" if ref else ""
+        figures[name] = {"seconds": seconds, "per_s": 1.0 / seconds, "gflop": flops / 1e9, **extra,
+                         "date": time.strftime("%Y-%m-%d %H:%M:%S")}
         print(f"{name:28s} {seconds * 1e3:10.2f} ms  {1 / seconds:9.2f}/s  {flops / 1e9:8.2f} GFLOP  "
-              f"{100 * roofline / seconds:5.1f}% roofline{ref_text}")
+              f"{flops / 1e9 / seconds:7.1f} GFLOP/s (peak so far {max(peaks):.0f})")
+
+    def section(name: str) -> bool:
+        """Whether to measure ``name``; if so the peak is measured again first."""
+        if args.only and name not in args.only:
+            return False
+        if figures:
+            peaks.append(matmul_peak(device, min_time))
+        return True
 
     # ------------------------------------------------------------------ SAC updates
     generator = torch.Generator(device=device)
@@ -202,7 +207,7 @@ def main() -> None:
     plain_seconds = {}
     # The unsupervised figures are relative to a plain update, so "unsup" measures those too.
     sac_cases = (("sac_update_paper", 1024, 1024), ("sac_update_small", 256, 256))
-    for name, units, batch in sac_cases if wanted("sac") or wanted("unsup") else ():
+    for name, units, batch in sac_cases if section("sac") or wanted("unsup") else ():
         config = replace(SACConfig(), hidden_units=units, hidden_layers=2, batch_size=batch)
         agent = SACAgent(OBS_DIM, ACT_DIM, config, device=device, generator=generator)
         data = random_batch(batch, device, rng)
@@ -216,7 +221,7 @@ def main() -> None:
     config = replace(SACConfig(), hidden_units=1024, hidden_layers=2, batch_size=1024)
     agent = SACAgent(OBS_DIM, ACT_DIM, config, device=device, generator=generator)
     entropy = StateEntropyReward(k=5, device=device)
-    for states_count in (20_000, 100_000) if wanted("unsup") else ():
+    for states_count in (20_000, 100_000) if section("unsup") else ():
         buffer = filled_buffer(states_count, rng)
         states = torch.from_numpy(buffer.obs).to(device)
         step = iter(range(10**9))
@@ -238,13 +243,13 @@ def main() -> None:
     reward_gen = torch.Generator(device=device)
     reward_gen.manual_seed(0)
     ensemble = RewardEnsemble(OBS_DIM, ACT_DIM, reward_config, device=device, generator=reward_gen)
-    for size, label in ((100_000, "100k"), (1_000_000, "1M")) if wanted("relabel") else ():
+    for size, label in ((100_000, "100k"), (1_000_000, "1M")) if section("relabel") else ():
         buffer = filled_buffer(size, rng)
         seconds = seconds_per_call(lambda b=buffer: b.relabel(ensemble.predict), device, min_time, rounds=1 if size > 100_000 else 3)
         record(f"relabel_{label}", seconds, size * reward_flops_per_transition(reward_config), transitions=size)
 
     # ------------------------------------------------------------------ query selection
-    if wanted("select"):
+    if section("select"):
         buffer = filled_buffer(100_000, rng)
         sampler = make_sampler("disagreement", candidate_multiplier=10)
 
@@ -257,7 +262,7 @@ def main() -> None:
         record("select_50_disagreement", seconds, 1000 * SEGMENT * reward_flops_per_transition(reward_config), candidates=500)
 
     # ------------------------------------------------------------------ reward training pass
-    if wanted("reward_pass"):
+    if section("reward_pass"):
         pairs = 500
         obs = rng.standard_normal((2, pairs, SEGMENT, OBS_DIM), dtype=np.float32)
         act = rng.uniform(-1, 1, (2, pairs, SEGMENT, ACT_DIM)).astype(np.float32)
@@ -269,23 +274,28 @@ def main() -> None:
                pairs=pairs, batch=128)
 
     # ------------------------------------------------------------------ REED (issue #3)
-    if wanted("reed"):
+    if section("reed"):
         reed_state_figures(record, reward_config, device, rng, min_time)
-    if wanted("reed_image"):
+    if section("reed_image"):
         reed_image_figures(record, reward_config, device, rng, min_time)
-    if wanted("end_to_end"):
+    if section("end_to_end"):
         # Whole-loop env steps/s per phase at the cpu-mini and paper walker settings (end_to_end.py)
         import end_to_end
 
         for name, figure in end_to_end.measure_all(args.quick).items():
             figures[f"end_to_end/{name}"] = {**figure, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 
-    # The peak drifts on a shared machine: take the better of the two measurements, so the
-    # roofline percentages are conservative.
-    peak_end = matmul_peak(device, min_time)
-    if peak_end > peak:
-        print(f"note: peak measured again at the end: {peak_end:.1f} GFLOP/s (percentages above used {peak:.1f})")
-    write_results(Path(args.out), figures, args, device, peak, peak_end)
+    peaks.append(matmul_peak(device, min_time))
+    peak = max(peaks)
+    print(f"\nmatmul peak measurements: {', '.join(f'{p:.0f}' for p in peaks)} GFLOP/s; roofline uses the best, {peak:.0f}")
+    for name, figure in figures.items():
+        if "gflop" in figure and not name.startswith("end_to_end/"):
+            figure["roofline_seconds"] = figure["gflop"] / peak
+            figure["roofline_pct"] = 100.0 * figure["roofline_seconds"] / figure["seconds"]
+            ref = BPREF_REFERENCE.get(name)
+            print(f"{name:28s} {figure['seconds'] * 1e3:10.2f} ms  {figure['roofline_pct']:5.1f}% roofline"
+                  + (f"  (B-Pref: {ref})" if ref else ""))
+    write_results(Path(args.out), figures, args, device, peaks)
 
 
 def reed_state_figures(record: Callable[..., None], reward_config: RewardModelConfig, device: torch.device,
@@ -358,21 +368,21 @@ def reed_image_figures(record: Callable[..., None], reward_config: RewardModelCo
 
 
 def write_results(out: Path, figures: dict[str, dict], args: argparse.Namespace, device: torch.device,
-                  peak: float, peak_end: float) -> None:
+                  peaks: list[float]) -> None:
     if args.only and out.is_file():
         # Merge: the other figures keep the values (and machine notes) of their own run.
         result = json.loads(out.read_text())
         result["figures"].update(figures)
         result.setdefault("partial_updates", []).append({
             "figures": sorted(figures), "date": time.strftime("%Y-%m-%d %H:%M:%S"), "device": str(device),
-            "matmul_peak_gflops_start_end": [peak, peak_end], "machine": machine(), "quick": args.quick,
+            "matmul_peak_gflops_measured": peaks, "machine": machine(), "quick": args.quick,
         })
     else:
         result = {
             "machine": machine(),
-            "matmul_peak_gflops_start_end": [peak, peak_end],
+            "matmul_peak_gflops_measured": peaks,
             "device": str(device),
-            "matmul_peak_gflops": peak,
+            "matmul_peak_gflops": max(peaks),
             "figures": figures,
             "bpref_reference": BPREF_REFERENCE,
             "targets": {
