@@ -120,7 +120,7 @@ def test_pixel_run_killed_after_a_session_resumes_as_the_uninterrupted_run(tmp_p
     assert PreferenceDataset.open(victim / "preferences.log").num_queries == 20  # both sessions' labels kept
     checkpoint = victim / "checkpoints" / (victim / "checkpoints" / "LATEST").read_text().strip()
     assert torch.load(checkpoint / "state.pt", weights_only=False)["loop"]["feedback_used"] == 10
-    assert (checkpoint / "buffer" / "frames" / "frames.npy").is_file()
+    assert (checkpoint / "buffer" / "frames" / "frames.00000.npy").is_file()  # the frames are checkpointed
 
     resumed = run_cli("train", "--resume", str(victim), "--no-progress")
     assert resumed.returncode == 0, resumed.stderr[-2000:]

@@ -200,4 +200,4 @@ def test_end_to_end_pixel_reward_runs(tmp_path, task, aux):
     assert listed.returncode == 0 and f"{channels}x50x50 uint8" in listed.stdout, listed.stdout
     # the checkpoint holds the frame store (one frame per step + one per episode end)
     checkpoint = run / "checkpoints" / (run / "checkpoints" / "LATEST").read_text().strip()
-    assert (checkpoint / "buffer" / "frames" / "frames.npy").is_file()
+    assert (checkpoint / "buffer" / "frames" / "frames.00000.npy").is_file()

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reedrl.data.ring_files import load_ring_array, save_ring_array
 from reedrl.errors import ConfigError
 
 _NO_SLOT = -1
@@ -141,12 +142,18 @@ class FrameStore:
         )
 
     # ------------------------------------------------------------------ persistence
-    def save(self, directory: Path) -> None:
-        """Write the stored frames into ``directory`` (created)."""
+    def save(self, directory: Path, previous: Path | None = None) -> None:
+        """Write the stored frames into ``directory`` (created); frames not written since the
+        save into ``previous`` are linked from there instead of rewritten (``ring_files``)."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         size = len(self)
-        np.save(directory / "frames.npy", self._frames[:size])
+        since = None
+        if previous is not None and (previous / "frames_meta.json").is_file():
+            before = json.loads((previous / "frames_meta.json").read_text())
+            if before["capacity"] == self.capacity and tuple(before["frame_shape"]) == self.frame_shape:
+                since = (previous, int(before["total_added"]))
+        save_ring_array(directory, "frames", self._frames[:size], self.capacity, self.total_added, since)
         np.save(directory / "end_slot.npy", self._end_slot[:size])
         np.save(directory / "end_frames.npy", self._end_frames)
         np.save(directory / "slot_owner.npy", self._slot_owner)
@@ -164,9 +171,8 @@ class FrameStore:
         directory = Path(directory)
         meta = json.loads((directory / "frames_meta.json").read_text())
         store = cls(meta["capacity"], tuple(meta["frame_shape"]))
-        frames = np.load(directory / "frames.npy")
-        store._frames[: len(frames)] = frames
-        store._end_slot[: len(frames)] = np.load(directory / "end_slot.npy")
+        rows = load_ring_array(directory, "frames", store._frames)
+        store._end_slot[:rows] = np.load(directory / "end_slot.npy")
         store._end_frames = np.load(directory / "end_frames.npy")
         store._slot_owner = np.load(directory / "slot_owner.npy")
         store._next_slot = meta["next_slot"]

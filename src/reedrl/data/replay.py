@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from reedrl.data.frames import FrameStore
+from reedrl.data.ring_files import load_ring_array, save_ring_array
 from reedrl.data.segments import Segments
 from reedrl.errors import ConfigError
 
@@ -16,6 +17,18 @@ RewardFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Maps ``obs (N, obs_dim)``, ``actions (N, act_dim)`` to rewards ``(N,)``."""
 
 _ARRAYS = ("obs", "actions", "rewards", "true_rewards", "next_obs", "terminated")
+_REWRITTEN_ARRAYS = ("rewards",)  # relabel rewrites every row: saved whole, never linked
+
+
+def _previous_save(previous: Path | None, capacity: int) -> tuple[Path, int] | None:
+    """``(folder, total_added)`` of a previous save of a buffer of this capacity, else None."""
+    if previous is None:
+        return None
+    try:
+        meta = json.loads((previous / "meta.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return (previous, int(meta["total_added"])) if meta.get("capacity") == capacity else None
 
 
 class ReplayBuffer:
@@ -190,12 +203,20 @@ class ReplayBuffer:
         return starts % self.capacity, (starts + k - 1) % self.capacity
 
     # ------------------------------------------------------------------ persistence
-    def save(self, directory: Path) -> None:
-        """Write the stored part of the buffer into ``directory`` (created)."""
+    def save(self, directory: Path, previous: Path | None = None) -> None:
+        """Write the stored part of the buffer into ``directory`` (created).
+
+        ``previous``: the folder of this buffer's last save (the previous checkpoint), whose
+        files for rows not written since are linked instead of rewritten (``ring_files``).
+        """
         directory.mkdir(parents=True, exist_ok=True)
         size = len(self)
+        since = _previous_save(previous, self.capacity)
         for name in _ARRAYS:
-            np.save(directory / f"{name}.npy", getattr(self, name)[:size])
+            if name in _REWRITTEN_ARRAYS:
+                np.save(directory / f"{name}.npy", getattr(self, name)[:size])
+            else:
+                save_ring_array(directory, name, getattr(self, name)[:size], self.capacity, self.total_added, since)
         meta = {
             "obs_dim": self.obs_dim,
             "act_dim": self.act_dim,
@@ -206,15 +227,14 @@ class ReplayBuffer:
         }
         (directory / "meta.json").write_text(json.dumps(meta))
         if self.frames is not None:
-            self.frames.save(directory / "frames")
+            self.frames.save(directory / "frames", previous / "frames" if since is not None else None)
 
     @classmethod
     def load(cls, directory: Path) -> ReplayBuffer:
         meta = json.loads((directory / "meta.json").read_text())
         buffer = cls(meta["obs_dim"], meta["act_dim"], meta["capacity"])
         for name in _ARRAYS:
-            stored = np.load(directory / f"{name}.npy")
-            getattr(buffer, name)[: len(stored)] = stored
+            load_ring_array(directory, name, getattr(buffer, name))
         buffer.total_added = meta["total_added"]
         buffer._episodes = [tuple(e) for e in meta["episodes"]]
         buffer._episode_start = meta["episode_start"]

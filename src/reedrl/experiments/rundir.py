@@ -119,16 +119,19 @@ class RunDirectory:
         """Write ``state`` (torch-serialisable) and the replay buffer, then flip ``LATEST``.
 
         A kill at any moment leaves either the previous or the new checkpoint as LATEST, never a
-        half-written one.
+        half-written one. The buffer links its unchanged files from the previous checkpoint
+        (``data.ring_files``), so a checkpoint writes about what was added since the last.
         """
         root = self.checkpoint_root
         root.mkdir(exist_ok=True)
+        pointer = root / "LATEST"
+        previous = root / pointer.read_text().strip() / "buffer" if pointer.is_file() else None
         name = f"ckpt-{step:09d}"
         folder = root / name
         staging = root / f".staging-{name}"
         shutil.rmtree(staging, ignore_errors=True)
         staging.mkdir()
-        buffer.save(staging / "buffer")
+        buffer.save(staging / "buffer", previous=previous if previous is not None and previous.is_dir() else None)
         torch.save(state, staging / "state.pt")
         for file in staging.rglob("*"):
             if file.is_file():
