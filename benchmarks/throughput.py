@@ -169,9 +169,9 @@ def main() -> None:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "throughput.json"))
     parser.add_argument("--only", nargs="+", metavar="NAME", help="measure only these figures (section names: "
-                        "sac, unsup, relabel, select, reward_pass, reed, reed_image); merge into --out")
+                        "sac, unsup, relabel, select, reward_pass, reed, reed_image, checkpoint, end_to_end); merge into --out")
     args = parser.parse_args()
-    sections = ("sac", "unsup", "relabel", "select", "reward_pass", "reed", "reed_image", "end_to_end")
+    sections = ("sac", "unsup", "relabel", "select", "reward_pass", "reed", "reed_image", "checkpoint", "end_to_end")
     if args.only and not set(args.only) <= set(sections):
         parser.error(f"--only: unknown section(s) {sorted(set(args.only) - set(sections))}; valid: {', '.join(sections)}")
 
@@ -190,8 +190,8 @@ def main() -> None:
     def record(name: str, seconds: float, flops: float, **extra: object) -> None:
         figures[name] = {"seconds": seconds, "per_s": 1.0 / seconds, "gflop": flops / 1e9, **extra,
                          "date": time.strftime("%Y-%m-%d %H:%M:%S")}
-        print(f"{name:28s} {seconds * 1e3:10.2f} ms  {1 / seconds:9.2f}/s  {flops / 1e9:8.2f} GFLOP  "
-              f"{flops / 1e9 / seconds:7.1f} GFLOP/s (peak so far {max(peaks):.0f})")
+        rate = f"{flops / 1e9:8.2f} GFLOP  {flops / 1e9 / seconds:7.1f} GFLOP/s (peak so far {max(peaks):.0f})" if flops else ""
+        print(f"{name:28s} {seconds * 1e3:10.2f} ms  {1 / seconds:9.2f}/s  {rate}")
 
     def section(name: str) -> bool:
         """Whether to measure ``name``; if so the peak is measured again first."""
@@ -278,6 +278,8 @@ def main() -> None:
         reed_state_figures(record, reward_config, device, rng, min_time)
     if section("reed_image"):
         reed_image_figures(record, reward_config, device, rng, min_time)
+    if section("checkpoint"):
+        checkpoint_figures(record, rng)
     if section("end_to_end"):
         # Whole-loop env steps/s per phase at the cpu-mini and paper walker settings (end_to_end.py)
         import end_to_end
@@ -289,7 +291,7 @@ def main() -> None:
     peak = max(peaks)
     print(f"\nmatmul peak measurements: {', '.join(f'{p:.0f}' for p in peaks)} GFLOP/s; roofline uses the best, {peak:.0f}")
     for name, figure in figures.items():
-        if "gflop" in figure and not name.startswith("end_to_end/"):
+        if figure.get("gflop") and not name.startswith("end_to_end/"):
             figure["roofline_seconds"] = figure["gflop"] / peak
             figure["roofline_pct"] = 100.0 * figure["roofline_seconds"] / figure["seconds"]
             ref = BPREF_REFERENCE.get(name)
@@ -365,6 +367,33 @@ def reed_image_figures(record: Callable[..., None], reward_config: RewardModelCo
     seconds = seconds_per_call(lambda: buffer.relabel(model.predict, frames=True), device, min_time, rounds=1)
     record("relabel_10k_frames_saf", seconds, 10_000 * (encoder + trunk + 2 * 256 * pixel_config.ensemble_size),
            transitions=10_000, frames=list(frame), note="pixel SAF reward over the buffer's uint8 frames")
+
+
+def checkpoint_figures(record: Callable[..., None], rng: np.random.Generator) -> None:
+    """checkpoint_100k_frames: the first save of 100k image transitions and one 5k steps later."""
+    import tempfile
+
+    from reedrl.experiments.presets import resolve_config
+    from reedrl.experiments.rundir import RunDirectory
+
+    frame = (3, 50, 50)
+    buffer = filled_frame_buffer(100_000, frame, rng)
+    with tempfile.TemporaryDirectory(dir=Path(__file__).parent) as tmp:
+        run_dir = RunDirectory.create(Path(tmp) / "run", resolve_config("dmc/walker-walk", algo="pebble"))
+        start = time.perf_counter()
+        run_dir.save_checkpoint(100_000, {}, buffer)
+        first = time.perf_counter() - start
+        step_frames = rng.integers(0, 256, size=(2, *frame), dtype=np.uint8)
+        obs, action = np.zeros(OBS_DIM, np.float32), np.zeros(ACT_DIM, np.float32)
+        for i in range(5000):
+            buffer.add(obs, action, 0.0, 0.0, obs, False, i % 1000 == 999, frame=step_frames[0], next_frame=step_frames[1])
+        start = time.perf_counter()
+        run_dir.save_checkpoint(105_000, {}, buffer)
+        incremental = time.perf_counter() - start
+    gigabytes = buffer.frames.nbytes / 1e9
+    for name, seconds in (("checkpoint_100k_frames_first", first), ("checkpoint_100k_frames_after_5k", incremental)):
+        record(name, seconds, 0.0, transitions=100_000, frames=list(frame), frame_store_gb=gigabytes,
+               note="RunDirectory.save_checkpoint with fsync; the second links unchanged chunks from the first")
 
 
 def write_results(out: Path, figures: dict[str, dict], args: argparse.Namespace, device: torch.device,
