@@ -1,6 +1,8 @@
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -43,6 +45,25 @@ def start_cli(*args: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "reedrl", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=cli_env()
     )
+
+
+def kill_once_labelled(process: subprocess.Popen, run_dir: Path, queries: int, timeout: float = 240) -> None:
+    """SIGKILL ``process`` (a training CLI) as soon as ``run_dir``'s preference log holds
+    ``queries`` labels (or it has exited, or ``timeout`` passed)."""
+    from reedrl.data.preferences import PreferenceDataset
+
+    deadline = time.time() + timeout
+    log = run_dir / "preferences.log"
+    while time.time() < deadline and process.poll() is None:
+        if log.exists():
+            try:
+                if PreferenceDataset.open(log).num_queries >= queries:
+                    break
+            except Exception:  # a log being created has no header yet
+                pass
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
 
 
 @pytest.fixture

@@ -7,8 +7,6 @@ Skipped without a GPU (CI has none). On a GPU machine: ``pytest tests/test_cuda.
 
 import json
 import os
-import signal
-import time
 
 import numpy as np
 import pytest
@@ -23,7 +21,7 @@ from reedrl.reed.config import REEDConfig
 from reedrl.reed.task import REEDHook
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble, RewardModelConfig
 from tests.agents.test_state_entropy import brute_force
-from tests.conftest import run_cli, start_cli
+from tests.conftest import kill_once_labelled, run_cli, start_cli
 from tests.rewards.test_trainer import ACT as PROBLEM_ACT
 from tests.rewards.test_trainer import OBS as PROBLEM_OBS
 from tests.rewards.test_trainer import _problem as linear_preferences
@@ -115,17 +113,7 @@ def test_cli_run_on_cuda_trains_and_resumes_after_sigkill(tmp_path):
     run = tmp_path / "gpu"
     args = ["train", "toy/point-reach", "--algo", "pebble", "--aux", "reed-contrastive", "--device", str(CUDA),
             "--seed", "0", "--out", str(tmp_path), "--name", "gpu", "--no-progress"]
-    process = start_cli(*args)
-    deadline = time.time() + 300
-    while time.time() < deadline and process.poll() is None:  # kill once labels of two sessions are stored
-        try:
-            if (run / "preferences.log").exists() and PreferenceDataset.open(run / "preferences.log").num_queries >= 2 * 20:
-                break
-        except Exception:
-            pass
-        time.sleep(0.05)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
+    kill_once_labelled(start_cli(*args), run, queries=2 * 20, timeout=300)  # after two sessions' labels
     assert not (run / "summary.json").exists()
     labelled = PreferenceDataset.open(run / "preferences.log").num_queries
     resumed = run_cli("train", "--resume", str(run), "--no-progress")

@@ -3,15 +3,13 @@ the uninterrupted run would have."""
 
 import csv
 import json
-import signal
-import time
 
 import numpy as np
 import pytest
 import torch
 
 from reedrl.data.preferences import PreferenceDataset
-from tests.conftest import run_cli, start_cli
+from tests.conftest import kill_once_labelled, run_cli, start_cli
 
 ARGS = ["--algo", "pebble", "--steps", "900", "--no-progress"]
 
@@ -42,19 +40,7 @@ def test_sigkill_then_resume_matches_the_uninterrupted_run(tmp_path, tiny_args, 
 
     victim = out / "victim"
     process = start_cli("train", "walker-walk", *ARGS, "--out", str(out), "--name", "victim", *tiny_args)
-    # wait until labels of the wanted session are on disk, then kill without warning
-    deadline = time.time() + 240
-    while time.time() < deadline:
-        log = victim / "preferences.log"
-        if log.exists():
-            try:
-                if PreferenceDataset.open(log).num_queries >= 10 * kill_after_sessions:
-                    break
-            except Exception:
-                pass
-        time.sleep(0.05)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
+    kill_once_labelled(process, victim, queries=10 * kill_after_sessions)  # without warning, once the session's labels are on disk
     assert not (victim / "summary.json").exists()
     queries_before, _ = labels(victim)
     # the checkpoint to resume from predates some stored labels: the resume must reuse them

@@ -1,0 +1,31 @@
+"""The committed cpu-mini report regenerates, file for file, from the committed run logs."""
+
+from pathlib import Path
+
+import pytest
+
+from reedrl.interfaces.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+RESULTS = Path("benchmarks/results/cpu-mini")  # relative: report.md names the runs folder as given
+TEXT_SUFFIXES = {".md", ".csv", ".tex"}
+
+
+def committed_text_files(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if p.suffix in TEXT_SUFFIXES and p.name != "COMMAND.md")
+
+
+@pytest.mark.parametrize("subdir, extra", [(".", []), ("from-10k", ["--from-step", "10000"])])
+def test_cpu_mini_tables_regenerate_identically(subdir, extra, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(REPO)
+    expected_dir = RESULTS / subdir
+    if not (RESULTS / "runs").is_dir():
+        pytest.skip("no committed cpu-mini runs in this checkout")
+    assert main(["report", str(RESULTS / "runs"), "--out", str(tmp_path), *extra]) == 0
+    expected = committed_text_files(expected_dir)
+    assert {p.name for p in expected} >= {"normalized_returns.md", "final_returns.csv", "stability.csv", "report.md"}
+    for path in expected:
+        regenerated = tmp_path / path.name
+        assert regenerated.is_file(), f"{path.name} was not regenerated"
+        assert regenerated.read_text() == path.read_text(), f"{path} differs when regenerated from the committed runs"
+    assert {p.name for p in committed_text_files(tmp_path)} == {p.name for p in expected}
