@@ -309,6 +309,20 @@ def test_seeds_with_different_configs_are_noted_and_the_default_teacher_is_the_m
     assert not any("PEBBLE on" in n for n in report.notes)  # same config but the seed
 
 
+def test_fields_an_older_reedrl_did_not_write_are_noted_apart(tmp_path):
+    write_run(tmp_path, "sac-0", sac(seed=0), [1.0, 2.0, 3.0])
+    old = write_run(tmp_path, "pebble-0", pebble(seed=0), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "pebble-1", pebble(seed=1), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "pebble-2", pebble(seed=2, **{"reward.lr": 1e-3}), [1.0, 2.0, 3.0])
+    meta = json.loads((old / "config.json").read_text())
+    del meta["config"]["pixels"], meta["config"]["reward"]["obs"]  # as written before image observations
+    (old / "config.json").write_text(json.dumps(meta))
+    notes = [n for n in build_report(tmp_path).notes if n.startswith("PEBBLE on")]
+    assert len(notes) == 2, notes
+    assert notes[0].endswith("its seeds' configs differ in reward.lr (averaged together anyway)")
+    assert "absent from the configs of 1 seed(s)" in notes[1] and notes[1].endswith("pixels.shadows, pixels.size, reward.obs")
+
+
 def test_a_zero_reference_step_is_named(tmp_path):
     write_run(tmp_path, "sac", sac(), [0.0, 2.0, 3.0])
     write_run(tmp_path, "pebble", pebble(), [1.0, 2.0, 3.0])
