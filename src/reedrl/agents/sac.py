@@ -347,4 +347,6 @@ class SACAgent:
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])  # type: ignore[arg-type]
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])  # type: ignore[arg-type]
         self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])  # type: ignore[arg-type]
-        self.generator.set_state(state["generator"])  # type: ignore[arg-type]
+        # A checkpoint loaded with map_location=cuda moves the state tensor there, but every
+        # generator (CUDA ones too) takes its state as a CPU ByteTensor.
+        self.generator.set_state(state["generator"].cpu())  # type: ignore[union-attr]
