@@ -94,6 +94,26 @@ def seconds_per_call(fn: Callable[[], object], device: torch.device, min_time: f
     return statistics.median(results)
 
 
+MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"})
+
+
+def matmul_seconds_per_call(fn: Callable[[], object], device: torch.device, calls: int = 3) -> float:
+    """Seconds per call spent inside the matmul kernels of ``fn`` (profiler self time), so a
+    figure can say how close its matmuls alone come to the peak and what the rest costs."""
+    from torch.profiler import ProfilerActivity, profile
+
+    fn()
+    sync(device)
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.type == "cuda" else [])
+    with profile(activities=activities) as prof:
+        for _ in range(calls):
+            fn()
+        sync(device)
+    events = [e for e in prof.key_averages() if e.key in MATMUL_OPS]
+    attribute = "self_device_time_total" if device.type == "cuda" else "self_cpu_time_total"
+    return sum(getattr(e, attribute) for e in events) / 1e6 / calls
+
+
 def matmul_peak(device: torch.device, min_time: float) -> float:
     """fp32 GFLOP/s of a 2048^3 matmul, the faster of ``a @ b`` and ``a @ b.T`` (on CPU the
     transposed layout, nn.Linear's, runs up to ~10% faster)."""
@@ -212,9 +232,13 @@ def main() -> None:
         agent = SACAgent(OBS_DIM, ACT_DIM, config, device=device, generator=generator)
         data = random_batch(batch, device, rng)
         step = iter(range(10**9))
-        seconds = seconds_per_call(lambda a=agent, d=data, s=step: a.update(d, next(s), return_metrics=False), device, min_time)
+        def update(a=agent, d=data, s=step) -> None:
+            a.update(d, next(s), return_metrics=False)
+
+        seconds = seconds_per_call(update, device, min_time)
         # Average over the update schedule: the actor steps every call (actor_update_every=1).
-        record(name, seconds, sac_update_flops(OBS_DIM, ACT_DIM, config), units=units, batch=batch)
+        record(name, seconds, sac_update_flops(OBS_DIM, ACT_DIM, config), units=units, batch=batch,
+               matmul_seconds=matmul_seconds_per_call(update, device))
         plain_seconds[name] = seconds
 
     # ------------------------------------------------------------------ unsupervised updates
@@ -232,10 +256,11 @@ def main() -> None:
             agent.update(TransitionBatch(data.obs, data.actions, rewards, data.next_obs, data.not_terminated), next(step), return_metrics=False)
 
         seconds = seconds_per_call(unsup_update, device, min_time)
+        matmul = matmul_seconds_per_call(unsup_update, device)
         knn_flops = 2 * 1024 * states_count * (OBS_DIM + 1)
         record(
             f"unsup_update_{states_count // 1000}k", seconds, sac_update_flops(OBS_DIM, ACT_DIM, config) + knn_flops,
-            states=states_count, cost_vs_plain_update=seconds / plain_seconds["sac_update_paper"],
+            states=states_count, cost_vs_plain_update=seconds / plain_seconds["sac_update_paper"], matmul_seconds=matmul,
         )
 
     # ------------------------------------------------------------------ relabel
@@ -246,7 +271,9 @@ def main() -> None:
     for size, label in ((100_000, "100k"), (1_000_000, "1M")) if section("relabel") else ():
         buffer = filled_buffer(size, rng)
         seconds = seconds_per_call(lambda b=buffer: b.relabel(ensemble.predict), device, min_time, rounds=1 if size > 100_000 else 3)
-        record(f"relabel_{label}", seconds, size * reward_flops_per_transition(reward_config), transitions=size)
+        matmul = matmul_seconds_per_call(lambda b=buffer: b.relabel(ensemble.predict), device, calls=1) if size <= 100_000 else None
+        record(f"relabel_{label}", seconds, size * reward_flops_per_transition(reward_config), transitions=size,
+               **({"matmul_seconds": matmul} if matmul is not None else {}))
 
     # ------------------------------------------------------------------ query selection
     if section("select"):
@@ -259,7 +286,8 @@ def main() -> None:
             sampler.select(pairs, 50, rng, ensemble.preference_probabilities, None)
 
         seconds = seconds_per_call(select, device, min_time)
-        record("select_50_disagreement", seconds, 1000 * SEGMENT * reward_flops_per_transition(reward_config), candidates=500)
+        record("select_50_disagreement", seconds, 1000 * SEGMENT * reward_flops_per_transition(reward_config), candidates=500,
+               matmul_seconds=matmul_seconds_per_call(select, device))
 
     # ------------------------------------------------------------------ reward training pass
     if section("reward_pass"):
@@ -269,8 +297,12 @@ def main() -> None:
         labels = rng.integers(0, 2, pairs).astype(np.float32)
         one_pass = replace(reward_config, max_epochs=1, batch_size=128)
         trainer = PreferenceRewardTrainer(ensemble, one_pass, rng=np.random.default_rng(1))
-        seconds = seconds_per_call(lambda: trainer.train(obs[0], act[0], obs[1], act[1], labels), device, min_time)
+        def reward_pass() -> None:
+            trainer.train(obs[0], act[0], obs[1], act[1], labels)
+
+        seconds = seconds_per_call(reward_pass, device, min_time)
         record("reward_pass_500", seconds, 2 * pairs * SEGMENT * reward_flops_per_transition(reward_config, forward_only=False),
+               matmul_seconds=matmul_seconds_per_call(reward_pass, device, calls=1),
                pairs=pairs, batch=128)
 
     # ------------------------------------------------------------------ REED (issue #3)
@@ -294,8 +326,16 @@ def main() -> None:
         if figure.get("gflop") and not name.startswith("end_to_end/"):
             figure["roofline_seconds"] = figure["gflop"] / peak
             figure["roofline_pct"] = 100.0 * figure["roofline_seconds"] / figure["seconds"]
+            split = ""
+            if figure.get("matmul_seconds"):
+                # The matmuls' own efficiency, and the share of time outside them (element-wise
+                # work, optimiser, data movement): where the gap to the roofline comes from.
+                figure["matmul_pct_of_peak"] = 100.0 * figure["roofline_seconds"] / figure["matmul_seconds"]
+                figure["non_matmul_share_pct"] = 100.0 * max(0.0, 1 - figure["matmul_seconds"] / figure["seconds"])
+                split = (f"  [matmuls alone {figure['matmul_pct_of_peak']:5.1f}% of peak; "
+                         f"{figure['non_matmul_share_pct']:4.1f}% of the time outside them]")
             ref = BPREF_REFERENCE.get(name)
-            print(f"{name:28s} {figure['seconds'] * 1e3:10.2f} ms  {figure['roofline_pct']:5.1f}% roofline"
+            print(f"{name:28s} {figure['seconds'] * 1e3:10.2f} ms  {figure['roofline_pct']:5.1f}% roofline{split}"
                   + (f"  (B-Pref: {ref})" if ref else ""))
     write_results(Path(args.out), figures, args, device, peaks)
 
