@@ -28,7 +28,7 @@ from reedrl.reed.augment import STRONG_AUGMENT, WEAK_AUGMENT, augment
 from reedrl.reed.config import REEDConfig
 from reedrl.reed.diagnostics import EMBEDDING_STD_KEY, embedding_std
 from reedrl.reed.sources import BatchSource, GatheredRows
-from reedrl.reed.spr import image_predictor, image_projector, reset_image_heads_
+from reedrl.reed.spr import image_comparison_layers, require_torch_generator, reset_image_heads_
 from reedrl.rewards.ensemble import RewardEnsemble
 from reedrl.rewards.saf import SAFRewardNetwork
 
@@ -54,13 +54,11 @@ class ImageAugHeads(nn.Module):
         comparison_hidden: int = 256,
     ) -> None:
         super().__init__()
-        if not isinstance(generator, torch.Generator):
-            raise TypeError(f"ImageAugHeads needs an explicit torch.Generator, got {type(generator).__name__}")
+        require_torch_generator(generator, "ImageAugHeads")
         self.num_members = num_members
         with torch.device("meta"):
-            self.projector = image_projector(num_members, state_embed_size, comparison_hidden, comparison_units)
-            self.predictor: nn.Module | None = (
-                image_predictor(num_members, comparison_units, comparison_hidden) if prediction_head else None
+            self.projector, self.predictor = image_comparison_layers(
+                num_members, state_embed_size, prediction_head, comparison_units, comparison_hidden
             )
         self.to_empty(device=generator.device)
         reset_image_heads_(self, generator)

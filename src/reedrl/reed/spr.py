@@ -65,8 +65,7 @@ class SPRHeads(nn.Module):
         generator: torch.Generator,
     ) -> None:
         super().__init__()
-        if not isinstance(generator, torch.Generator):
-            raise TypeError(f"SPRHeads needs an explicit torch.Generator, got {type(generator).__name__}")
+        require_torch_generator(generator, "SPRHeads")
         for name, value in (
             ("reward.ensemble_size", num_members),
             ("reward.hidden_units", hidden_units),
@@ -159,14 +158,12 @@ class ImageSPRHeads(nn.Module):
         comparison_hidden: int = 256,
     ) -> None:
         super().__init__()
-        if not isinstance(generator, torch.Generator):
-            raise TypeError(f"ImageSPRHeads needs an explicit torch.Generator, got {type(generator).__name__}")
+        require_torch_generator(generator, "ImageSPRHeads")
         self.num_members = num_members
         with torch.device("meta"):
             self.next_state_predictor = EnsembleLinear(num_members, hidden_units, state_embed_size)
-            self.projector = image_projector(num_members, state_embed_size, comparison_hidden, comparison_units)
-            self.predictor: nn.Module | None = (
-                image_predictor(num_members, comparison_units, comparison_hidden) if prediction_head else None
+            self.projector, self.predictor = image_comparison_layers(
+                num_members, state_embed_size, prediction_head, comparison_units, comparison_hidden
             )
         self.to_empty(device=generator.device)
         self.reset_parameters(generator)
@@ -207,6 +204,22 @@ def image_predictor(num_members: int, units: int, hidden: int) -> nn.Sequential:
         EnsembleLinear(num_members, hidden, units),
         MemberLayerNorm(num_members, units),
     )
+
+
+def image_comparison_layers(
+    num_members: int, state_embed_size: int, prediction_head: bool, comparison_units: int, comparison_hidden: int
+) -> tuple[nn.Sequential, nn.Sequential | None]:
+    """The image heads' h_pro and (with ``prediction_head``, for distillation) h_pre, uninitialised."""
+    projector = image_projector(num_members, state_embed_size, comparison_hidden, comparison_units)
+    predictor = image_predictor(num_members, comparison_units, comparison_hidden) if prediction_head else None
+    return projector, predictor
+
+
+def require_torch_generator(generator: object, owner: str) -> torch.Generator:
+    """``generator`` if it is a ``torch.Generator`` (heads are initialised from it), else TypeError."""
+    if not isinstance(generator, torch.Generator):
+        raise TypeError(f"{owner} needs an explicit torch.Generator, got {type(generator).__name__}")
+    return generator
 
 
 def reset_image_heads_(heads: nn.Module, generator: torch.Generator) -> None:
