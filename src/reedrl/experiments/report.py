@@ -363,14 +363,18 @@ def _config_differences(runs: list[Run]) -> list[str]:
             key for key in keys
             if key not in _FREE_FIELDS and not (kind != "learned" and key.startswith(_SAC_FREE_PREFIXES))
         ]
-        # A field that some configs lack was added by a later reedrl: listed apart, since the
-        # older runs used whatever that version did (usually the later default).
-        differing = sorted(k for k in compared if all(k in f for f in flats) and len({f[k] for f in flats}) > 1)
-        absent = sorted(k for k in compared if not all(k in f for f in flats) and len({f[k] for f in flats if k in f}) == 1)
-        differing += sorted(k for k in compared if not all(k in f for f in flats) and len({f[k] for f in flats if k in f}) > 1)
+        # A field that some configs lack was added by a later reedrl: listed apart when the
+        # configs that have it agree, since the older runs used whatever that version did.
+        differing, absent = [], []
+        for key in sorted(compared):
+            values = {f[key] for f in flats if key in f}
+            if len(values) > 1:
+                differing.append(key)
+            elif any(key not in f for f in flats):
+                absent.append(key)
         where = f"{method} on {describe_condition(condition)}"
         if differing:
-            notes.append(f"{where}: its seeds' configs differ in {', '.join(sorted(differing))} (averaged together anyway)")
+            notes.append(f"{where}: its seeds' configs differ in {', '.join(differing)} (averaged together anyway)")
         if absent:
             notes.append(f"{where}: fields absent from the configs of {sum(not all(k in f for k in absent) for f in flats)} "
                          f"seed(s), written by an earlier reedrl, and equal in the others: {', '.join(absent)}")
