@@ -23,9 +23,9 @@ def random_policy_return(episodes: int = 20) -> float:
     return float(np.mean(returns))
 
 
-@pytest.mark.parametrize("algo", ["sac", "pebble"])
-def test_trainer_beats_a_random_policy(tmp_path, algo):
-    config = resolve_config("toy/point-reach", algo=algo, overrides={"seed": 1, "threads": 1})
+@pytest.mark.parametrize("algo,bonus", [("sac", "none"), ("pebble", "none"), ("pebble", "rune")])
+def test_trainer_beats_a_random_policy(tmp_path, algo, bonus):
+    config = resolve_config("toy/point-reach", algo=algo, overrides={"seed": 1, "threads": 1, "bonus": bonus})
     summary = train(new_run(config, tmp_path), progress=False)
     random_return = random_policy_return()
     assert random_return < -25  # sanity: the task is not trivial

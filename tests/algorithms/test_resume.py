@@ -31,10 +31,11 @@ def labels(run):
     return dataset.num_queries, dataset.training_arrays()
 
 
-@pytest.mark.parametrize("kill_after_sessions,aux", [(1, "none"), (2, "reed-contrastive")])
-def test_sigkill_then_resume_matches_the_uninterrupted_run(tmp_path, tiny_args, kill_after_sessions, aux):
+# The second case combines REED with the RUNE bonus (its buffer column and decaying weight).
+@pytest.mark.parametrize("kill_after_sessions,aux,bonus", [(1, "none", "none"), (2, "reed-contrastive", "rune")])
+def test_sigkill_then_resume_matches_the_uninterrupted_run(tmp_path, tiny_args, kill_after_sessions, aux, bonus):
     out = tmp_path / "runs"
-    tiny_args = [*tiny_args, "--aux", aux, "--set", "reed.epochs=2", "--set", "reed.batch_size=64"]
+    tiny_args = [*tiny_args, "--aux", aux, "--bonus", bonus, "--set", "reed.epochs=2", "--set", "reed.batch_size=64"]
     reference = run_cli("train", "walker-walk", *ARGS, "--out", str(out), "--name", "ref", *tiny_args)
     assert reference.returncode == 0, reference.stderr[-2000:]
 

@@ -177,3 +177,35 @@ def test_frames_are_required_and_survive_save_load(tmp_path):
     ReplayBuffer(2, 1, 4).save(tmp_path / "state")
     assert not (tmp_path / "state" / "frames").exists()
     assert ReplayBuffer.load(tmp_path / "state").frames is None
+
+
+def test_bonuses_are_stored_relabelled_after_wrap_and_saved(tmp_path):
+    buffer = ReplayBuffer(obs_dim=2, act_dim=1, capacity=10, bonuses=True)
+    for t in range(23):  # wraps twice
+        obs = np.full(2, t, np.float32)
+        buffer.add(obs, np.zeros(1, np.float32), 0.0, 0.0, obs, False, (t + 1) % 5 == 0, bonus=-float(t))
+    np.testing.assert_array_equal(buffer.bonuses, -buffer.obs[:, 0])  # add writes each row's bonus
+    buffer.relabel_with_bonus(lambda obs, act: (obs[:, 0] * 2, obs[:, 0] + 0.5), chunk_size=3)
+    np.testing.assert_array_equal(buffer.rewards, buffer.obs[:, 0] * 2)
+    np.testing.assert_array_equal(buffer.bonuses, buffer.obs[:, 0] + 0.5)
+    batch = buffer.gather(np.array([4, 1]))
+    np.testing.assert_array_equal(batch["rewards"], buffer.rewards[[4, 1]])
+
+    buffer.save(tmp_path / "buf")
+    loaded = ReplayBuffer.load(tmp_path / "buf")
+    np.testing.assert_array_equal(loaded.bonuses, buffer.bonuses)
+    np.testing.assert_array_equal(loaded.rewards, buffer.rewards)
+
+
+def test_a_buffer_without_bonuses_refuses_a_bonus_relabel_and_loads_without_them(tmp_path):
+    buffer = ReplayBuffer(obs_dim=1, act_dim=1, capacity=10)
+    fill(buffer, steps=4, episode_length=2)
+    assert buffer.bonuses is None
+    with pytest.raises(ValueError, match="stores no bonuses"):
+        buffer.relabel_with_bonus(lambda obs, act: (obs[:, 0], obs[:, 0]))
+    buffer.save(tmp_path / "buf")
+    meta = tmp_path / "buf" / "meta.json"
+    # a checkpoint written before bonuses existed has no "bonuses" key
+    meta.write_text(meta.read_text().replace(', "bonuses": false', ""))
+    assert "bonuses" not in meta.read_text()
+    assert ReplayBuffer.load(tmp_path / "buf").bonuses is None

@@ -280,6 +280,8 @@ def test_method_names_are_derived_from_the_config():
     reuse = sac(reward_from="runs/x").to_dict()
     assert method_name(reuse, pebble(aux="reed-contrastive").to_dict()) == "SAC (reused REED (contrastive))"
     assert method_name(pebble(label="Mine").to_dict()) == "Mine"
+    assert method_name(pebble(bonus="rune").to_dict()) == "PEBBLE+RUNE"
+    assert method_name(pebble(aux="reed-contrastive", bonus="rune").to_dict()) == "REED (contrastive)+RUNE"
     assert [format_feedback(n) for n in (50, 500, 2500, 10_000)] == ["50", "500", "2.5k", "10k"]
 
 

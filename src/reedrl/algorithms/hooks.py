@@ -6,7 +6,10 @@ plug in here instead of subclassing the loop:
 - a :class:`LoopHook` runs code at fixed points of a feedback session;
 - the reward trainer is a constructor argument of the loop (:class:`RewardTrainer`);
 - the reward the buffer is relabelled with is :meth:`LoopHook.relabel_fn`'s business when a
-  hook returns one (first hook wins), else the reward ensemble's mean.
+  hook returns one (first hook wins), else the reward ensemble's mean;
+- an exploration bonus on the learned reward (RUNE, :class:`reedrl.rewards.rune.RuneBonus`)
+  is the loop's ``bonus`` component: it scores each stored transition (reward and bonus),
+  rescores the buffer at each relabel, and weights the bonus when a batch is drawn.
 """
 
 from __future__ import annotations

@@ -42,6 +42,7 @@ from reedrl.experiments.config import RunConfig
 from reedrl.queries import make_sampler
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
+from reedrl.rewards.rune import RuneBonus
 from reedrl.teachers.base import Teacher
 from reedrl.utils.rng import derive_seed
 
@@ -81,6 +82,9 @@ class LoopComponents:
     sampler: QuerySampler | None = None
     preferences: PreferenceDataset | None = None
     hooks: list[LoopHook] = field(default_factory=list)
+    bonus: RuneBonus | None = None
+    """Exploration bonus on r_hat (``bonus=rune``): the buffer stores it per transition and
+    batches train on ``r_hat + bonus.weight(step) * bonus``."""
     frozen_reward: RewardEnsemble | None = None
     """Reward reuse (``algo=sac`` with ``reward_from``): SAC trains on this frozen r_hat."""
     render_frame: Callable[[gym.Env], np.ndarray] | None = None
@@ -157,6 +161,7 @@ class PebbleLoop:
 
             # ---------------------------------------------------- step the environment
             next_obs, true_reward, terminated, truncated, info = p.env.step(action)
+            bonus = 0.0
             next_frame = p.render_frame(p.env) if p.render_frame is not None else None
             if p.frozen_reward is not None:
                 seen = frame if p.frozen_reward.observes_frames else obs
@@ -166,11 +171,15 @@ class PebbleLoop:
             elif p.reward_model is not None and s.sessions > 0:
                 seen = frame if p.reward_model.observes_frames else obs
                 assert seen is not None
-                reward = float(p.reward_model.predict(seen[None], action[None])[0])
+                if p.bonus is not None:
+                    rewards, bonuses = p.bonus.score(p.reward_model, seen[None], action[None])
+                    reward, bonus = float(rewards[0]), float(bonuses[0])
+                else:
+                    reward = float(p.reward_model.predict(seen[None], action[None])[0])
             else:
                 reward = 0.0  # overwritten by the relabel after the first session
             done = terminated or truncated
-            p.buffer.add(obs, action, reward, float(true_reward), next_obs, terminated, done, frame, next_frame)
+            p.buffer.add(obs, action, reward, float(true_reward), next_obs, terminated, done, frame, next_frame, bonus)
             episode_return += float(true_reward)
             episode_success = max(episode_success, float(info.get("success", 0.0)))
             obs, frame = next_obs, next_frame
@@ -188,7 +197,11 @@ class PebbleLoop:
     # ================================================================== pieces
     def _sample_batch(self, intrinsic: bool = False) -> TransitionBatch:
         p = self.parts
-        data = p.buffer.sample(self.config.sac.batch_size, p.rngs["replay"])
+        index = p.buffer.sample_indices(self.config.sac.batch_size, p.rngs["replay"])
+        data = p.buffer.gather(index)
+        if p.bonus is not None and not intrinsic:
+            assert p.buffer.bonuses is not None
+            data["rewards"] = data["rewards"] + np.float32(p.bonus.weight(self.state.step)) * p.buffer.bonuses[index]
         batch = TransitionBatch.from_numpy(**data, device=p.device)
         if intrinsic:
             assert p.entropy is not None
@@ -258,7 +271,13 @@ class PebbleLoop:
 
         relabelling = time.perf_counter()
         relabel = next((fn for h in p.hooks if (fn := h.relabel_fn(self._context())) is not None), None)
-        p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk, frames=frames)
+        if p.bonus is not None:
+            bonus, model = p.bonus, p.reward_model
+            if relabel is not None:
+                raise RuntimeError("a hook's relabel_fn and a reward bonus cannot both relabel the buffer")
+            p.buffer.relabel_with_bonus(lambda o, a: bonus.score(model, o, a), chunk_size=pebble.relabel_chunk, frames=frames)
+        else:
+            p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk, frames=frames)
         s.sessions += 1
         done = time.perf_counter()
         metrics.update(

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +15,8 @@ from reedrl.errors import ConfigError
 
 RewardFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Maps ``obs (N, obs_dim)``, ``actions (N, act_dim)`` to rewards ``(N,)``."""
+RewardBonusFunction = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""Maps ``obs``, ``actions`` as :data:`RewardFunction` to ``(rewards (N,), bonuses (N,))``."""
 
 _ARRAYS = ("obs", "actions", "rewards", "true_rewards", "next_obs", "terminated")
 _REWRITTEN_ARRAYS = ("rewards",)  # relabel rewrites every row: saved whole, never linked
@@ -42,10 +44,19 @@ class ReplayBuffer:
     With ``frame_shape`` (a pixel reward model) it also keeps a :class:`FrameStore` in
     :attr:`frames`, written by the same ``add`` calls so a buffer index names the same
     transition in both: one uint8 frame per step plus one per episode end.
+
+    With ``bonuses=True`` it keeps a per-transition reward bonus next to ``rewards`` (RUNE's
+    ensemble std), written by ``add`` and rewritten with the rewards by
+    :meth:`relabel_with_bonus`; how much of it the agent sees is the loop's choice.
     """
 
     def __init__(
-        self, obs_dim: int, act_dim: int, capacity: int, frame_shape: tuple[int, ...] | None = None
+        self,
+        obs_dim: int,
+        act_dim: int,
+        capacity: int,
+        frame_shape: tuple[int, ...] | None = None,
+        bonuses: bool = False,
     ) -> None:
         if capacity <= 0:
             raise ConfigError(f"replay capacity must be positive, got {capacity}")
@@ -59,6 +70,7 @@ class ReplayBuffer:
         self.rewards = np.zeros(capacity, dtype=np.float32)
         self.true_rewards = np.zeros(capacity, dtype=np.float32)
         self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.bonuses: np.ndarray | None = np.zeros(capacity, dtype=np.float32) if bonuses else None
         self.total_added = 0
         # Complete episodes as (global index of first step, length); global = count since creation.
         self._episodes: list[tuple[int, int]] = []
@@ -79,6 +91,7 @@ class ReplayBuffer:
         episode_end: bool,
         frame: np.ndarray | None = None,
         next_frame: np.ndarray | None = None,
+        bonus: float = 0.0,
     ) -> None:
         """Store one transition; ``episode_end`` (terminated or truncated) closes the episode.
 
@@ -97,6 +110,8 @@ class ReplayBuffer:
         self.true_rewards[i] = true_reward
         self.next_obs[i] = next_obs
         self.terminated[i] = terminated
+        if self.bonuses is not None:
+            self.bonuses[i] = bonus
         self.total_added += 1
         if episode_end:
             self._episodes.append((self._episode_start, self.total_added - self._episode_start))
@@ -118,13 +133,24 @@ class ReplayBuffer:
         ``frames=True`` hands ``reward_fn`` each chunk's uint8 frames (views of the frame store,
         not copies) instead of its states.
         """
-        size = len(self)
+        for start, stop, observations, actions in self._relabel_chunks(chunk_size, frames):
+            self.rewards[start:stop] = reward_fn(observations, actions)
+
+    def relabel_with_bonus(self, reward_bonus_fn: RewardBonusFunction, chunk_size: int = 65_536, frames: bool = False) -> None:
+        """As :meth:`relabel`, rewriting ``rewards`` and ``bonuses`` from one call per chunk."""
+        if self.bonuses is None:
+            raise ValueError("relabel_with_bonus: this buffer stores no bonuses (ReplayBuffer(..., bonuses=True))")
+        for start, stop, observations, actions in self._relabel_chunks(chunk_size, frames):
+            self.rewards[start:stop], self.bonuses[start:stop] = reward_bonus_fn(observations, actions)
+
+    def _relabel_chunks(self, chunk_size: int, frames: bool) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:
         if frames and self.frames is None:
             raise ValueError("relabel(frames=True): this buffer stores no frames")
         observations = self.frames.stored if frames and self.frames is not None else self.obs
+        size = len(self)
         for start in range(0, size, chunk_size):
             stop = min(start + chunk_size, size)
-            self.rewards[start:stop] = reward_fn(observations[start:stop], self.actions[start:stop])
+            yield start, stop, observations[start:stop], self.actions[start:stop]
 
     # ------------------------------------------------------------------ reading
     def sample_indices(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
@@ -135,7 +161,10 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """A uniform minibatch as a dict of arrays (``obs, actions, rewards, next_obs, not_terminated``)."""
-        index = self.sample_indices(batch_size, rng)
+        return self.gather(self.sample_indices(batch_size, rng))
+
+    def gather(self, index: np.ndarray) -> dict[str, np.ndarray]:
+        """The transitions at ring indices ``index`` as :meth:`sample` returns them."""
         return {
             "obs": self.obs[index],
             "actions": self.actions[index],
@@ -217,6 +246,8 @@ class ReplayBuffer:
                 np.save(directory / f"{name}.npy", getattr(self, name)[:size])
             else:
                 save_ring_array(directory, name, getattr(self, name)[:size], self.capacity, self.total_added, since)
+        if self.bonuses is not None:  # relabelled with the rewards: saved whole like them
+            np.save(directory / "bonuses.npy", self.bonuses[:size])
         meta = {
             "obs_dim": self.obs_dim,
             "act_dim": self.act_dim,
@@ -224,6 +255,7 @@ class ReplayBuffer:
             "total_added": self.total_added,
             "episodes": self._episodes,
             "episode_start": self._episode_start,
+            "bonuses": self.bonuses is not None,
         }
         (directory / "meta.json").write_text(json.dumps(meta))
         if self.frames is not None:
@@ -232,8 +264,9 @@ class ReplayBuffer:
     @classmethod
     def load(cls, directory: Path) -> ReplayBuffer:
         meta = json.loads((directory / "meta.json").read_text())
-        buffer = cls(meta["obs_dim"], meta["act_dim"], meta["capacity"])
-        for name in _ARRAYS:
+        # Buffers saved before bonuses existed have no "bonuses" key.
+        buffer = cls(meta["obs_dim"], meta["act_dim"], meta["capacity"], bonuses=bool(meta.get("bonuses", False)))
+        for name in _ARRAYS + (("bonuses",) if buffer.bonuses is not None else ()):
             load_ring_array(directory, name, getattr(buffer, name))
         buffer.total_added = meta["total_added"]
         buffer._episodes = [tuple(e) for e in meta["episodes"]]

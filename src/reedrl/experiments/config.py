@@ -17,6 +17,7 @@ from reedrl.envs.pixels import PixelConfig
 from reedrl.errors import ConfigError
 from reedrl.reed.config import REEDConfig
 from reedrl.rewards import RewardModelConfig
+from reedrl.rewards.rune import RuneConfig
 
 ALGORITHMS = ("sac", "pebble")
 """``sac``: SAC on the ground-truth reward (the normalised-return reference); ``pebble``: PEBBLE."""
@@ -31,6 +32,8 @@ AUXILIARY_TASKS = (
 Sec. 4), or the image-augmentation SSL ablation with either objective (paper App. "Image Aug.
 Task Details"; needs ``reward.obs=pixels``)."""
 _AUX_TASK_NAMES = {"reed": "spr", "image-aug": "image-aug"}  # aux prefix -> reedrl.reed.task.TASKS
+REWARD_BONUSES = ("none", "rune")
+"""Exploration bonuses on the learned reward: none, or RUNE's ensemble std (SPEC.md, "Baselines")."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,10 @@ class RunConfig:
     """Auxiliary task of the reward model: none, reed-distillation, reed-contrastive,
     image-aug-distillation, image-aug-contrastive (the last two with ``reward.obs=pixels``)."""
     reed: REEDConfig = field(default_factory=REEDConfig)
+    bonus: str = "none"
+    """Exploration bonus on the learned reward: none, or rune (RUNE: r_hat's ensemble std,
+    weighted by a decaying beta_t; combines with any ``aux``)."""
+    rune: RuneConfig = field(default_factory=RuneConfig)
     pixels: PixelConfig = field(default_factory=PixelConfig)
     """Rendering of the frames a pixel reward model sees (used with ``reward.obs=pixels``)."""
     reward_from: str | None = None
@@ -73,7 +80,7 @@ class RunConfig:
     frozen and trains this run's SAC from scratch (needs ``algo=sac``). None: ground truth."""
     label: str = ""
     """Method name in reports (sweeps set it from their ``methods``); empty: derived from
-    ``algo``, ``aux``, ``reward.network`` and ``reward_from``."""
+    ``algo``, ``aux``, ``bonus``, ``reward.network`` and ``reward_from``."""
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -89,6 +96,10 @@ class RunConfig:
                 f"aux={self.aux} needs --reward-obs pixels (reward.obs=pixels: it augments image frames), "
                 f"got reward.obs={self.reward.obs}"
             )
+        if self.bonus not in REWARD_BONUSES:
+            raise ConfigError(f"unknown bonus {self.bonus!r}; valid choices: {', '.join(REWARD_BONUSES)}")
+        if self.bonus != "none" and self.algo != "pebble":
+            raise ConfigError(f"bonus={self.bonus} needs --algo pebble (it scores the learned reward's ensemble), got algo={self.algo}")
         if self.reward_from is not None and self.algo != "sac":
             raise ConfigError(f"reward_from needs algo=sac (SAC trains on the frozen reward), got algo={self.algo}")
         for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every"):

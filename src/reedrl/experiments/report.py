@@ -52,7 +52,7 @@ TEACHER_ORDER = ("oracle", "mistake", "equal", "skip", "myopic", "noisy")
 
 METHOD_ORDER = (
     "PEBBLE", "PEBBLE+SAF", "REED (distillation)", "REED (contrastive)",
-    "Image aug. (distillation)", "Image aug. (contrastive)",
+    "Image aug. (distillation)", "Image aug. (contrastive)", "PEBBLE+RUNE",
 )
 """Column order of the derived method names (the paper's: base, +SAF, +Distill, +Contrast)."""
 
@@ -68,7 +68,7 @@ REFERENCE_METHOD = "SAC"
 # Config fields allowed to differ between the seeds of one method (anything else is noted).
 _FREE_FIELDS = ("seed", "device", "threads", "label", "reward_from")
 # SAC (reference and reuse) never reads these, so presets may leave different values there.
-_SAC_FREE_PREFIXES = ("pebble.", "reward.", "reed.", "aux")
+_SAC_FREE_PREFIXES = ("pebble.", "reward.", "reed.", "aux", "rune.")
 
 
 # --------------------------------------------------------------------------- runs
@@ -120,7 +120,8 @@ def method_name(config: dict[str, Any], source_config: dict[str, Any] | None = N
     ``sac`` -> "SAC"; ``sac`` with ``reward_from`` -> "SAC (reused <source method>)" (the source
     run's config is ``source_config``); ``pebble`` -> "PEBBLE", "PEBBLE+SAF" (``reward.network``
     saf without aux), "REED (distillation|contrastive)", "Image aug. (distillation|contrastive)";
-    a reward model on pixels (``reward.obs``) appends " [pixels]".
+    the RUNE bonus (``bonus=rune``) appends "+RUNE", a reward model on pixels (``reward.obs``)
+    " [pixels]".
     """
     label = config.get("label") or ""
     if label:
@@ -138,6 +139,8 @@ def method_name(config: dict[str, Any], source_config: dict[str, Any] | None = N
         name = "PEBBLE+SAF" if reward.get("network", "base") == "saf" else "PEBBLE"
     else:
         name = f"PEBBLE+{aux}"
+    if config.get("bonus", "none") == "rune":  # configs older than RUNE have no "bonus"
+        name += "+RUNE"
     if reward.get("obs") == "pixels":
         name += PIXELS_SUFFIX
     return name

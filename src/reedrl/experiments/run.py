@@ -30,6 +30,7 @@ from reedrl.experiments.reward_reuse import (
 from reedrl.experiments.rundir import RunDirectory
 from reedrl.queries import make_sampler
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble
+from reedrl.rewards.rune import RuneBonus
 from reedrl.teachers import make_teacher
 from reedrl.utils.device import resolve_device
 from reedrl.utils.rng import derive_seed, numpy_generator, torch_generator
@@ -61,7 +62,7 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
         env=env,
         eval_env=eval_env,
         agent=agent,
-        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, frame_shape=frames),
+        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, frame_shape=frames, bonuses=config.bonus != "none"),
         device=device,
         rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
     )
@@ -86,6 +87,8 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
             **pebble.teacher_overrides,
         )
         parts.sampler = make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
+        if config.bonus == "rune":
+            parts.bonus = RuneBonus(config.rune)
         if config.aux_task is not None:
             from reedrl.reed.task import REEDHook
 
@@ -176,6 +179,9 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
             try:
                 saved = torch.load(checkpoint / "state.pt", map_location=parts.device, weights_only=False)
                 parts.buffer = ReplayBuffer.load(checkpoint / "buffer")
+                if (parts.buffer.bonuses is not None) != (config.bonus != "none"):
+                    raise ValueError(f"its buffer {'has' if parts.buffer.bonuses is not None else 'lacks'} "
+                                     f"reward bonuses but the config says bonus={config.bonus}")
                 state = _restore(parts, saved)
             except (OSError, KeyError, RuntimeError, ValueError, EOFError) as exc:
                 raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({exc})") from None

@@ -30,6 +30,9 @@ def _parser() -> argparse.ArgumentParser:
         help="reward auxiliary task: none, reed-distillation, reed-contrastive (REED, paper Sec. 4), "
         "image-aug-distillation, image-aug-contrastive (the image-augmentation SSL ablation; needs --reward-obs pixels)",
     )
+    train.add_argument(
+        "--bonus", help="exploration bonus on the learned reward: none (default) or rune (RUNE: the reward ensemble's std)"
+    )
     train.add_argument("--reward-net", help="reward network: base (PEBBLE) or saf (the SAF ablation; REED and pixels imply saf)")
     train.add_argument(
         "--reward-obs",
@@ -104,7 +107,7 @@ def _train(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {}
     for flag, key in (("reward_net", "reward.network"), ("reward_obs", "reward.obs"), ("teacher", "pebble.teacher"),
                       ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"), ("steps", "steps"), ("device", "device"),
-                      ("reward_from", "reward_from")):
+                      ("reward_from", "reward_from"), ("bonus", "bonus")):
         if getattr(args, flag) is not None:
             overrides[key] = getattr(args, flag)
     overrides["seed"] = args.seed
