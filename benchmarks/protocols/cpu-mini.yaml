@@ -1,9 +1,9 @@
 # cpu-mini: a scaled-down version of the paper's walker-walk protocol that completes on a
-# 2-core CPU in about four hours (resumable: re-running the sweep skips finished runs and
-# resumes interrupted ones). Every reduction from the paper is stated beside its value;
+# 2-core CPU in about four to five hours (resumable: re-running the sweep skips finished runs and
+# resumes interrupted ones; --only pebble-rune runs one method). Every reduction from the paper is stated beside its value;
 # everything not listed is the paper preset (src/reedrl/experiments/presets.py).
 #
-#   reedrl sweep benchmarks/protocols/cpu-mini.yaml            # ~4 h on 2 cores: 2 runs at a time, 1 thread each
+#   reedrl sweep benchmarks/protocols/cpu-mini.yaml            # ~4-5 h on 2 cores: 2 runs at a time, 1 thread each
 #   reedrl report runs/cpu-mini --out benchmarks/results/cpu-mini
 name: cpu-mini
 out: runs/cpu-mini
@@ -26,9 +26,10 @@ methods:
   pebble: {algo: pebble}
   reed-distillation: {algo: pebble, aux: reed-distillation}
   reed-contrastive: {algo: pebble, aux: reed-contrastive}
+  pebble-rune: {algo: pebble, overrides: {bonus: rune}}    # the RUNE baseline (SPEC.md defaults: beta0 0.05, rho 1e-5)
 grid:                           # seed first: runs go seed by seed, so a partial sweep has whole seeds
   seed: [0, 1, 2, 3, 4]
   task: [walker-walk]
-  method: [sac, pebble, reed-distillation, reed-contrastive]
+  method: [sac, pebble, reed-distillation, reed-contrastive, pebble-rune]
   feedback: [50]                # M = 5 per session (T4); 200 (M = 20) if the budget allows
   teacher: [oracle]
