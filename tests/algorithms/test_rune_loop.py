@@ -1,6 +1,7 @@
 """RUNE in the PEBBLE loop: batches see r_hat + beta_t * std, and the buffer's rewards and
 bonuses are always those of the current reward model (from add and from relabel)."""
 
+import csv
 import shutil
 
 import numpy as np
@@ -54,6 +55,11 @@ def test_rune_run_keeps_rewards_and_bonuses_of_the_current_model(tmp_path):
     np.testing.assert_allclose(buffer.rewards[:size], rewards, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(buffer.bonuses[:size], bonuses, rtol=1e-4, atol=1e-6)
     assert bonuses.mean() > 1e-3
+    with open(run_dir.path / "sessions.csv", newline="") as f:
+        sessions = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in sessions] == [1000, 1500]
+    assert [float(r["rune/beta"]) for r in sessions] == pytest.approx([0.05 * (1 - 1e-5) ** t for t in (1000, 1500)])
+    assert float(sessions[-1]["rune/bonus_mean"]) == pytest.approx(float(bonuses[:1500].mean()), rel=1e-4)  # the rows then
 
     # Resumed from that checkpoint (mid-interval: SAC then trains 400 steps on the loaded
     # bonuses, with no relabel to rewrite them) the run ends as it did.

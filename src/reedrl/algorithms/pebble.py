@@ -276,6 +276,9 @@ class PebbleLoop:
             if relabel is not None:
                 raise RuntimeError("a hook's relabel_fn and a reward bonus cannot both relabel the buffer")
             p.buffer.relabel_with_bonus(lambda o, a: bonus.score(model, o, a), chunk_size=pebble.relabel_chunk, frames=frames)
+            assert p.buffer.bonuses is not None
+            metrics["rune/beta"] = bonus.weight(s.step)
+            metrics["rune/bonus_mean"] = float(p.buffer.bonuses[: len(p.buffer)].mean())
         else:
             p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk, frames=frames)
         s.sessions += 1
