@@ -51,3 +51,23 @@ def test_weight_decays_geometrically_from_beta0():
 def test_bad_schedules_name_the_field(field, value):
     with pytest.raises(ConfigError, match=f"rune.{field}"):
         RuneConfig(**{field: value})
+
+
+def test_a_pixel_reward_model_scores_frames_and_a_frame_buffer_relabels_with_bonuses():
+    from reedrl.data.replay import ReplayBuffer
+    from tests.rewards.test_pixel_reward import ensemble as pixel_ensemble
+    from tests.rewards.test_pixel_reward import random_frames
+
+    model = pixel_ensemble(frame=(1, 50, 50))
+    frames = random_frames((12, 1, 50, 50))
+    buffer = ReplayBuffer(obs_dim=3, act_dim=2, capacity=8, frame_shape=(1, 50, 50), bonuses=True)
+    actions = np.random.default_rng(1).uniform(-1, 1, (11, 2)).astype(np.float32)
+    for t in range(11):  # wraps; an episode ends at t = 5
+        buffer.add(np.zeros(3, np.float32), actions[t], 0.0, 0.0, np.zeros(3, np.float32), False, t == 5,
+                   frame=frames[t], next_frame=frames[t + 1])
+    bonus = RuneBonus()
+    buffer.relabel_with_bonus(lambda o, a: bonus.score(model, o, a), chunk_size=3, frames=True)
+    members = model.predict_members(buffer.frames.stored, buffer.actions)
+    np.testing.assert_allclose(buffer.rewards, members.mean(axis=0), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(buffer.bonuses, members.std(axis=0), rtol=1e-4, atol=1e-7)
+    assert buffer.bonuses.min() > 0
