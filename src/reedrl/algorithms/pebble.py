@@ -97,14 +97,18 @@ class LoopComponents:
 
 
 Callback = Callable[[str, LoopState, dict[str, Any]], None]
-"""Called with an event name (``step``, ``episode``, ``eval``, ``session``, ``checkpoint``)."""
+"""Called with an event name (``step``, ``episode``, ``eval``, ``session``, ``checkpoint``, and
+``update`` with the SAC metrics every ``update_metrics_every`` steps)."""
 
 
 class PebbleLoop:
     """Runs the loop over :class:`LoopComponents`; the state is in :attr:`state`."""
 
-    def __init__(self, parts: LoopComponents, state: LoopState, callback: Callback) -> None:
+    def __init__(
+        self, parts: LoopComponents, state: LoopState, callback: Callback, update_metrics_every: int = 1000
+    ) -> None:
         self.parts, self.state, self.emit = parts, state, callback
+        self.update_metrics_every = update_metrics_every
         self.config = parts.config
         self._uniform = make_sampler("uniform")
         self._device_states: torch.Tensor | None = None
@@ -153,11 +157,12 @@ class PebbleLoop:
 
             # ---------------------------------------------------- update the agent
             if s.step >= pebble.num_seed_steps:
-                if p.learns_reward and s.step < pebble.first_session_step:
-                    metrics = p.agent.update(self._sample_batch(intrinsic=True), s.step)
-                else:
-                    metrics = p.agent.update(self._sample_batch(), s.step)
-                self.emit("update", s, metrics)
+                # Metrics cost a host sync and a few ops (~3-8% of a small update): only when logged.
+                logged = s.step % self.update_metrics_every == 0
+                intrinsic = p.learns_reward and s.step < pebble.first_session_step
+                metrics = p.agent.update(self._sample_batch(intrinsic=intrinsic), s.step, return_metrics=logged)
+                if logged:
+                    self.emit("update", s, metrics)
 
             # ---------------------------------------------------- step the environment
             next_obs, true_reward, terminated, truncated, info = p.env.step(action)

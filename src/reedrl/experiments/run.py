@@ -200,9 +200,8 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
     def on_event(event: str, s: LoopState, data: dict[str, Any]) -> None:
         if event == "step":
             bar.update(s)
-        elif event == "update":
-            if s.step % UPDATE_LOG_EVERY == 0:
-                logger.scalars({k: float(v) for k, v in data.items()}, s.step)
+        elif event == "update":  # the loop emits it every UPDATE_LOG_EVERY steps
+            logger.scalars({k: float(v) for k, v in data.items()}, s.step)
         elif event == "episode":
             logger.row("episodes.csv", {"step": s.step, "episode": s.episode, "return": data["episode_return"], "success": data["episode_success"]})
             logger.scalars({"train/episode_return": data["episode_return"]}, s.step)
@@ -231,7 +230,7 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
             run_dir.save_checkpoint(s.step, _component_states(parts, s), parts.buffer)
 
     try:
-        state = PebbleLoop(parts, state, on_event).run()
+        state = PebbleLoop(parts, state, on_event, update_metrics_every=UPDATE_LOG_EVERY).run()
     finally:
         bar.close()
         logger.close()
