@@ -7,7 +7,8 @@
 #   reedrl sweep benchmarks/protocols/paper.yaml --backend ray --address auto
 #   reedrl report runs/paper
 #
-# SURF, RUNE and MRN (Table 1's other columns) are not implemented yet.
+# RUNE is Table 1's RUNE column (SPEC.md defaults); SURF and MRN (its other columns) are not
+# implemented yet.
 name: paper
 out: runs/paper
 profile: paper
@@ -16,14 +17,15 @@ methods:
   pebble: {algo: pebble}
   reed-distillation: {algo: pebble, aux: reed-distillation}
   reed-contrastive: {algo: pebble, aux: reed-contrastive}
+  rune: {algo: pebble, overrides: {bonus: rune}}            # Table 1 baseline (PEBBLE + RUNE)
 grid:
   - task: [walker-walk, quadruped-walk, cheetah-run]        # Table 1, DMC rows
-    method: [sac, pebble, reed-distillation, reed-contrastive]
+    method: [sac, pebble, reed-distillation, reed-contrastive, rune]
     feedback: [500, 50]
     teacher: [oracle]
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
   - task: [button-press, sweep-into]                        # Table 1, MetaWorld rows
-    method: [sac, pebble, reed-distillation, reed-contrastive]
+    method: [sac, pebble, reed-distillation, reed-contrastive, rune]
     feedback: [10000, 2500]
     teacher: [oracle]
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
