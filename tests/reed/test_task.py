@@ -55,18 +55,86 @@ def test_reed_update_trains_shared_modules_only_and_reports_diagnostics(objectiv
     assert all(torch.equal(a, b) for a, b in zip(head_before, ensemble.network.head_parameters(), strict=True))
     assert all(not torch.equal(a, b) for a, b in zip(shared_before, ensemble.network.shared_parameters(), strict=True))
     assert metrics["reed/transitions"] == 600
-    assert metrics["reed/steps"] == 3 * (480 // 64 + (480 % 64 >= 2))
+    from reedrl.reed.sources import held_out
+
+    train = int((~held_out(np.arange(600), 0.2)).sum())
+    assert metrics["reed/steps"] == 3 * (train // 64 + (train % 64 >= 2))
     for key in ("reed/holdout_loss", "reed/embedding_std", "reed/consecutive_cosine", "reed/train_loss"):
         assert np.isfinite(metrics[key]), key
 
 
-def test_held_out_consistency_improves_over_updates():
-    hook, ensemble = make_hook("distillation", epochs=5)
+@pytest.mark.parametrize("objective", ["distillation", "contrastive"])
+def test_held_out_consistency_improves_over_updates(objective):
+    """Generalisation, not memorisation: the held-out rows are never trained on (next test)."""
+    hook, ensemble = make_hook(objective, epochs=5)
     buffer = linear_system_buffer(steps=1000)
-    first = hook.before_reward_update(context(buffer, ensemble, 0))["reed/holdout_loss"]
+    first = hook.before_reward_update(context(buffer, ensemble, 0))
     for session in range(1, 4):
-        last = hook.before_reward_update(context(buffer, ensemble, session))["reed/holdout_loss"]
-    assert last < first - 0.05 and last < -0.8  # -cos: closer to -1 is better
+        last = hook.before_reward_update(context(buffer, ensemble, session))
+    if objective == "distillation":
+        assert last["reed/holdout_loss"] < first["reed/holdout_loss"] - 0.05 and last["reed/holdout_loss"] < -0.8
+    assert last["reed/holdout_top1"] > first["reed/holdout_top1"] + 0.1
+    assert last["reed/holdout_top1"] > 10 / 64  # ten times chance (1/64 at batch 64)
+
+
+class RecordingSource:
+    """Delegates to a task's source; records the rows each epoch trains on and the rows the
+    hook scores (the held-out evaluation reads ``rows`` directly)."""
+
+    def __init__(self, inner, trained: set, scored: list) -> None:
+        self.inner, self.trained, self.scored = inner, trained, scored
+        self.buffer_rows = getattr(inner, "buffer_rows", None)
+
+    def __len__(self):
+        return len(self.inner)
+
+    def epoch(self, order):
+        self.trained.update(int(i) for i in order)
+        return self.inner.epoch(order)
+
+    def batch(self, epoch, start, stop):
+        return self.inner.batch(epoch, start, stop)
+
+    def rows(self, rows):
+        self.scored.append(np.asarray(rows).copy())
+        return self.inner.rows(rows)
+
+
+@pytest.mark.parametrize("objective", ["distillation", "contrastive"])
+def test_held_out_rows_are_never_trained_on_and_scored_in_training_size_batches(objective):
+    hook, ensemble = make_hook(objective, batch_size=16)
+    buffer = linear_system_buffer(steps=1000)
+    trained, scored = set(), []
+    make_source = hook.task.source
+    hook.task.source = lambda buf, device: RecordingSource(make_source(buf, device), trained, scored)
+    for session in range(3):  # same buffer: source positions name the same transitions each time
+        hook.before_reward_update(context(buffer, ensemble, session))
+    held = set(int(i) for batch in scored for i in batch)
+    assert 0.15 < len(held) / 1000 < 0.25  # reed.holdout_fraction = 0.2
+    assert not held & trained
+    assert len(trained) + len(held) == 1000
+    assert max(len(batch) for batch in scored) == 16  # training-size batches, not one big one
+
+
+def test_held_out_split_is_a_fixed_function_of_the_buffer_row():
+    from reedrl.reed.sources import held_out
+
+    rows = np.arange(100_000)
+    mask = held_out(rows, 0.2)
+    assert abs(mask.mean() - 0.2) < 0.005
+    assert abs(mask[:1000].mean() - 0.2) < 0.04  # any contiguous range, not only the whole
+    assert np.array_equal(held_out(rows[500:900], 0.2), mask[500:900])
+    assert not held_out(rows, 0.0).any()
+
+
+def test_top1_accuracy_is_batch_size_free_at_chance_and_one_when_exact():
+    from reedrl.reed.losses import top1_accuracy
+
+    generator = torch.Generator().manual_seed(0)
+    for n in (12, 128, 1024):
+        pred = torch.randn(3, n, 5, generator=generator)
+        assert top1_accuracy(pred, pred * 2.0) == 1.0  # cosine: scale-free
+        assert top1_accuracy(torch.ones(3, n, 5), pred) == pytest.approx(1 / n)  # collapsed: chance
 
 
 def test_every_nth_update_and_frozen_encoder():

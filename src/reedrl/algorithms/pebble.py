@@ -6,7 +6,8 @@ the environment's reward. ``algo=pebble`` follows SPEC.md's timeline:
 1. ``num_seed_steps`` uniform-random actions;
 2. ``num_unsup_steps`` of SAC on the state-entropy intrinsic reward;
 3. first feedback session (uniform sampler), reward training, relabel of the whole buffer,
-   critic reset and ``reset_updates`` extra updates;
+   critic reset and ``reset_updates`` updates in place of that step's one (B-Pref
+   ``update_after_reset``: actor and target on the schedules of their own index);
 4. a session every ``session_every`` (K) steps while feedback remains, each followed by a
    relabel; SAC trains on r_hat throughout.
 
@@ -136,12 +137,18 @@ class PebbleLoop:
                 episode_return, episode_success = 0.0, 0.0
 
             # ---------------------------------------------------- feedback (PEBBLE)
+            reset_now = False
             if p.learns_reward:
                 if s.step == pebble.first_session_step:
                     self._feedback_session(first=True)
                     p.agent.reset_critic()  # SPEC: new critic, target and optimiser; actor kept
-                    for _ in range(pebble.reset_updates):
-                        p.agent.update(self._sample_batch(), s.step)
+                    # B-Pref ``update_after_reset`` (agent/sac.py): the actor and target schedules
+                    # count this loop's index, so the target takes one Polyak step every
+                    # ``critic_target_update_every`` reset updates (passing s.step to all of them
+                    # moved it at every one); and they replace this step's regular update.
+                    for index in range(pebble.reset_updates):
+                        p.agent.update(self._sample_batch(), index, return_metrics=False)
+                    reset_now = True
                 elif (
                     s.step > pebble.first_session_step
                     and s.feedback_used < pebble.feedback
@@ -156,7 +163,7 @@ class PebbleLoop:
                 action = p.agent.act(obs, deterministic=False)
 
             # ---------------------------------------------------- update the agent
-            if s.step >= pebble.num_seed_steps:
+            if s.step >= pebble.num_seed_steps and not reset_now:
                 # Metrics cost a host sync and a few ops (~3-8% of a small update): only when logged.
                 logged = s.step % self.update_metrics_every == 0
                 intrinsic = p.learns_reward and s.step < pebble.first_session_step

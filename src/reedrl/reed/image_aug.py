@@ -113,7 +113,6 @@ class ImageAugTask:
         # The augmentations' random stream; its state is checkpointed with the hook.
         self.generator: torch.Generator | None = generator
         self.holdout_limit = HOLDOUT_EVAL_LIMIT
-        self.holdout_batch: int | None = config.batch_size
 
     def shared_parameters(self, network: SAFRewardNetwork) -> Iterator[nn.Parameter]:
         """psi_s only: the ablation shares the state encoder, not f_a or f_sa (paper App.)."""
@@ -130,7 +129,7 @@ class ImageAugTask:
         limit = self.config.max_transitions
         if limit is not None and size > limit:
             index = index[-limit:]
-        return GatheredRows(lambda rows: (store.frames(index[rows]),), len(index), device)
+        return GatheredRows(lambda rows: (store.frames(index[rows]),), index, device)
 
     def forward(self, network: SAFRewardNetwork, batch: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
         assert self.generator is not None

@@ -80,3 +80,17 @@ def _as_members(pred: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor,
     if pred.dim() == 2:
         return pred.unsqueeze(0), target.unsqueeze(0)
     return pred, target
+
+
+def top1_accuracy(pred: torch.Tensor, target: torch.Tensor) -> float:
+    """Share of rows whose own target is the nearest (cosine) of the batch's targets to its
+    prediction: ``argmax_j cos(pred_i, target_j) == i``, averaged over rows and members.
+
+    A quality figure of either objective that, unlike the NT-Xent loss, does not grow with the
+    batch size at equal quality: chance is 1/N, a collapsed encoder (all embeddings equal) scores
+    1/N (ties go to the first row), a perfect predictor 1. ``(N, D)`` or ``(E, N, D)``.
+    """
+    pred3, target3 = _as_members(pred, target)
+    similarity = torch.bmm(F.normalize(pred3, dim=-1, eps=_EPS), F.normalize(target3, dim=-1, eps=_EPS).transpose(1, 2))
+    rows = torch.arange(pred3.shape[1], device=pred3.device)
+    return float((similarity.argmax(dim=-1) == rows).float().mean())

@@ -21,7 +21,13 @@ import torch
 
 
 class BatchSource(Protocol):
-    """``len(source)`` rows; an epoch is a permutation of some of them, served in slices."""
+    """``len(source)`` rows; an epoch is a permutation of some of them, served in slices.
+
+    ``buffer_rows[i]`` is the replay-buffer ring row that row i starts at: the held-out split
+    is a fixed function of it (:func:`held_out`), so a row held out once is held out for good.
+    """
+
+    buffer_rows: np.ndarray
 
     def __len__(self) -> int: ...
 
@@ -38,9 +44,11 @@ class BatchSource(Protocol):
 class DeviceRows:
     """Aligned host arrays ``(count, ...)`` copied to ``device`` once; epochs are index_selects."""
 
-    def __init__(self, arrays: tuple[np.ndarray, ...], device: torch.device) -> None:
-        self.device = device
+    def __init__(self, arrays: tuple[np.ndarray, ...], buffer_rows: np.ndarray, device: torch.device) -> None:
+        self.device, self.buffer_rows = device, np.asarray(buffer_rows, np.int64)
         self.data = tuple(torch.as_tensor(x, device=device) for x in arrays)
+        if any(x.shape[0] != len(self.buffer_rows) for x in self.data):
+            raise ValueError("DeviceRows: every array needs one row per buffer row")
 
     def __len__(self) -> int:
         return int(self.data[0].shape[0])
@@ -60,12 +68,12 @@ class GatheredRows:
     """``gather(rows) -> host arrays`` called per batch; results moved to ``device`` as they are."""
 
     def __init__(
-        self, gather: Callable[[np.ndarray], tuple[np.ndarray, ...]], count: int, device: torch.device
+        self, gather: Callable[[np.ndarray], tuple[np.ndarray, ...]], buffer_rows: np.ndarray, device: torch.device
     ) -> None:
-        self.gather, self.count, self.device = gather, count, device
+        self.gather, self.device, self.buffer_rows = gather, device, np.asarray(buffer_rows, np.int64)
 
     def __len__(self) -> int:
-        return self.count
+        return len(self.buffer_rows)
 
     def rows(self, rows: np.ndarray) -> tuple[torch.Tensor, ...]:
         return tuple(torch.from_numpy(np.ascontiguousarray(x)).to(self.device) for x in self.gather(rows))
@@ -75,3 +83,22 @@ class GatheredRows:
 
     def batch(self, epoch: np.ndarray, start: int, stop: int) -> tuple[torch.Tensor, ...]:
         return self.rows(epoch[start:stop])
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def held_out(buffer_rows: np.ndarray, fraction: float) -> np.ndarray:
+    """Bool mask: which of ``buffer_rows`` (replay ring rows) belong to the held-out set.
+
+    A fixed hash of the row (splitmix64's finaliser, mapped to [0, 1)) below ``fraction``: the
+    same rows at every update and after a resume, so held-out rows are never trained on (a
+    split redrawn per update would score rows trained on before). About ``fraction`` of any
+    contiguous range of rows is held out.
+    """
+    with np.errstate(over="ignore"):
+        z = np.asarray(buffer_rows, np.uint64) * _GOLDEN + _GOLDEN
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) * 2.0**-53 < fraction

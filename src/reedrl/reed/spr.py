@@ -31,9 +31,10 @@ from reedrl.rewards.ensemble import RewardEnsemble, reset_ensemble_linear_
 from reedrl.rewards.saf import SAFRewardNetwork
 
 HOLDOUT_EVAL_LIMIT = 8192
-"""Held-out transitions scored per update, state observations (the metric needs no more)."""
+"""Held-out transitions scored per update (at most; evenly spaced over the held-out set), state
+observations, in training-size batches (the metric needs no more)."""
 IMAGE_HOLDOUT_EVAL_LIMIT = 1024
-"""Held-out transitions scored per update, frames (each costs a conv forward), in batches."""
+"""Held-out transitions scored per update, frames (each costs a conv forward)."""
 
 
 class SPRHeads(nn.Module):
@@ -319,7 +320,6 @@ class SPRTask:
             ).to(reward_model.device)
         self.generator: torch.Generator | None = None  # nothing random after construction
         self.holdout_limit = IMAGE_HOLDOUT_EVAL_LIMIT if self.frames else HOLDOUT_EVAL_LIMIT
-        self.holdout_batch: int | None = config.batch_size if self.frames else None
 
     def shared_parameters(self, network: SAFRewardNetwork) -> Iterator[nn.Parameter]:
         """psi_s, psi_a, psi_sa: what SPR trains in the reward network (paper Sec. 4.1)."""
@@ -340,14 +340,14 @@ class SPRTask:
         if limit is not None and len(index) > limit:
             index, target_index = index[-limit:], target_index[-limit:]
         if not self.frames:
-            return DeviceRows((buffer.obs[index], buffer.actions[index], buffer.next_obs[target_index]), device)
+            return DeviceRows((buffer.obs[index], buffer.actions[index], buffer.next_obs[target_index]), index, device)
         store = buffer.frames
         assert store is not None
 
         def gather(rows: np.ndarray) -> tuple[np.ndarray, ...]:
             return (store.frames(index[rows]), buffer.actions[index[rows]], store.next_frames(target_index[rows]))
 
-        return GatheredRows(gather, len(index), device)
+        return GatheredRows(gather, index, device)
 
     def forward(self, network: SAFRewardNetwork, batch: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
         obs, actions, next_obs = batch

@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Protocol
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -29,8 +30,8 @@ from reedrl.data.replay import ReplayBuffer
 from reedrl.errors import lookup
 from reedrl.reed.config import OBJECTIVES, REEDConfig
 from reedrl.reed.image_aug import ImageAugTask
-from reedrl.reed.losses import contrastive_loss, distillation_loss
-from reedrl.reed.sources import BatchSource
+from reedrl.reed.losses import contrastive_loss, distillation_loss, top1_accuracy
+from reedrl.reed.sources import BatchSource, held_out
 from reedrl.reed.spr import HOLDOUT_EVAL_LIMIT, SPRTask
 from reedrl.rewards import RewardEnsemble
 from reedrl.rewards.saf import SAFRewardNetwork
@@ -43,15 +44,14 @@ class AuxiliaryTask(Protocol):
 
     Attributes: ``prefix`` (metric namespace, e.g. ``reed``), ``heads`` (its own trained
     modules), ``generator`` (a torch generator it draws from while training, checkpointed by
-    the hook; None if it draws nothing), ``holdout_limit`` (held-out rows scored per update)
-    and ``holdout_batch`` (rows per held-out forward; None: all at once).
+    the hook; None if it draws nothing) and ``holdout_limit`` (held-out rows scored per update,
+    in batches of the training size).
     """
 
     prefix: str
     heads: nn.Module
     generator: torch.Generator | None
     holdout_limit: int
-    holdout_batch: int | None
 
     def shared_parameters(self, network: SAFRewardNetwork) -> Iterator[nn.Parameter]:
         """The reward network's parameters this task trains."""
@@ -121,9 +121,9 @@ class REEDHook(LoopHook):
         # it with one index_select per array, so a step only slices (the paper's batch of 12
         # makes per-step overhead dominant). Frames are gathered per batch.
         source = task.source(context.buffer, self.device)
-        order = rng.permutation(len(source))
-        num_holdout = int(round(cfg.holdout_fraction * len(order)))
-        holdout, train = order[:num_holdout], order[num_holdout:]
+        # A fixed split by buffer row: held-out rows are never trained on, at any update.
+        is_held_out = held_out(source.buffer_rows, cfg.holdout_fraction)
+        holdout, train = np.flatnonzero(is_held_out), np.flatnonzero(~is_held_out)
 
         self.network.train()
         self.heads.train()
@@ -152,8 +152,10 @@ class REEDHook(LoopHook):
             f"{prefix}/steps": float(steps),
         }
         if len(holdout) >= 2:
-            rows = holdout[: task.holdout_limit]
-            size = task.holdout_batch or len(rows)
+            # Evenly spaced over the held-out set, scored in training-size batches: the losses
+            # (NT-Xent grows with the batch at equal quality) and top-1 compare across updates.
+            rows = holdout[np.unique(np.linspace(0, len(holdout) - 1, min(len(holdout), task.holdout_limit)).astype(np.int64))]
+            size = max(2, cfg.batch_size)
             self.network.eval()
             # The heads stay in training mode: the image heads' BatchNorm running statistics
             # lag the batch statistics the task trains (and builds its targets) with by far
@@ -161,14 +163,18 @@ class REEDHook(LoopHook):
             # They are put back afterwards, so evaluating changes nothing. (The state heads
             # have no mode-dependent layers.)
             buffers = [b.detach().clone() for b in self.heads.buffers()]
-            losses, first = [], None
+            losses, top1, first = [], [], None
             with torch.no_grad():
+                # Like training, a trailing batch of one row (nothing to contrast) is left out.
                 for start in range(0, len(rows) - 1, size):
                     batch = source.rows(rows[start : start + size])
                     first = batch if first is None else first
-                    losses.append(float(self._loss(*task.forward(self.network, batch))))
+                    pred, target = task.forward(self.network, batch)
+                    losses.append(float(self._loss(pred, target)))
+                    top1.append(top1_accuracy(pred, target))
                 assert first is not None
                 metrics[f"{prefix}/holdout_loss"] = sum(losses) / len(losses)
+                metrics[f"{prefix}/holdout_top1"] = sum(top1) / len(top1)
                 metrics.update(task.diagnostics(self.network, first))
                 for buffer, saved in zip(self.heads.buffers(), buffers, strict=True):
                     buffer.copy_(saved)
