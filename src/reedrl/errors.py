@@ -38,3 +38,9 @@ def lookup(registry: dict, kind: str, name: str):
         return registry[name]
     except KeyError:
         raise UnknownNameError(kind, name, registry) from None
+
+
+class BudgetWarning(UserWarning):
+    """A preset's feedback budget that its schedule cannot spend (the paper's Tables 3 and 4
+    disagree for MetaWorld): the run is configured with the budget it can spend. The CLI prints
+    it as one ``reedrl: warning:`` line."""

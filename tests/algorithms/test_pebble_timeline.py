@@ -9,17 +9,15 @@ from __future__ import annotations
 
 from collections import Counter
 
+import numpy as np
+import pytest
+
 from reedrl.algorithms.pebble import LoopState, PebbleLoop
 from reedrl.experiments.presets import resolve_config
 from reedrl.experiments.run import build_components, new_run
 
-STEPS = 1400  # toy: 500 seed steps, 500 unsupervised, first session at 1000, then every 500
-
-
-def toy_parts(tmp_path, **overrides):
-    config = resolve_config("toy/point-reach", algo="pebble", overrides={
-        "steps": STEPS, "threads": 1, "eval_episodes": 1, "eval_every": 10_000, "checkpoint_every": 10_000, **overrides})
-    return config, build_components(config, new_run(config, tmp_path), resume=False)
+STEPS = 2100  # toy: 500 seed steps, 500 unsupervised, sessions at 1000, 1500, 2000
+TERMINATE_AT = 1234  # a step at which the wrapped env reports a termination (the toy only truncates)
 
 
 class Recorder:
@@ -28,11 +26,11 @@ class Recorder:
     def __init__(self, state: LoopState) -> None:
         self.state, self.events = state, []
 
-    def wrap(self, owner, name: str, label: str | None = None):
+    def wrap(self, owner, name: str) -> None:
         original = getattr(owner, name)
 
         def wrapped(*args, **kwargs):
-            self.events.append((label or name, self.state.step))
+            self.events.append((name, self.state.step))
             return original(*args, **kwargs)
 
         setattr(owner, name, wrapped)
@@ -40,35 +38,51 @@ class Recorder:
     def steps(self, label: str) -> list[int]:
         return [step for event, step in self.events if event == label]
 
+    def index(self, label: str, step: int) -> int:
+        return self.events.index((label, step))
 
-def run_recorded(tmp_path, **overrides):
-    config, parts = toy_parts(tmp_path, **overrides)
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One toy PEBBLE run with its agent, buffer, env and batch sampling recorded."""
+    config = resolve_config("toy/point-reach", algo="pebble", overrides={
+        "steps": STEPS, "threads": 1, "eval_episodes": 1, "eval_every": 10_000, "checkpoint_every": 10_000,
+        "pebble.feedback": 60, "pebble.queries_per_session": 20})
+    parts = build_components(config, new_run(config, tmp_path_factory.mktemp("run")), resume=False)
     state = LoopState()
     recorder = Recorder(state)
-    recorder.wrap(parts.agent, "reset_critic")
-    recorder.wrap(parts.agent, "update")
-    recorder.wrap(parts.agent, "soft_update_target")
+    for name in ("reset_critic", "update", "soft_update_target"):
+        recorder.wrap(parts.agent, name)
     recorder.wrap(parts.buffer, "relabel")
-    loop = PebbleLoop(parts, state, lambda *a: None)
+    flags = []  # (terminated, truncated) of every env step, in order
+    env_step = parts.env.step
+
+    def step(action):
+        obs, reward, terminated, truncated, info = env_step(action)
+        terminated = terminated or state.step == TERMINATE_AT
+        flags.append((terminated, truncated))
+        return obs, reward, terminated, truncated, info
+
+    parts.env.step = step
     sessions = []
-    loop.emit = lambda name, s, data: sessions.append(s.step) if name == "session" else None
-    original_sample = loop._sample_batch
+    loop = PebbleLoop(parts, state, lambda name, s, data: sessions.append(s.step) if name == "session" else None)
+    sample_batch = loop._sample_batch
 
-    def sample_batch(intrinsic: bool = False):
+    def sample(intrinsic: bool = False):
         recorder.events.append(("intrinsic" if intrinsic else "extrinsic", state.step))
-        return original_sample(intrinsic=intrinsic)
+        return sample_batch(intrinsic=intrinsic)
 
-    loop._sample_batch = sample_batch
+    loop._sample_batch = sample
     loop.run()
-    return config, parts, recorder, sessions
+    return config, parts, recorder, sessions, np.asarray(flags)
 
 
-def test_reset_updates_follow_bpref_update_after_reset(tmp_path):
+def test_reset_updates_follow_bpref_update_after_reset(recorded):
     """B-Pref ``update_after_reset`` (agent/sac.py): ``reset_update`` updates, the actor and the
     critic target on the schedules of the loop's own index (so the target moves every
     ``critic_target_update_frequency``-th of them, not at every one because they share a step), and
     no regular update at that step."""
-    config, parts, recorder, _ = run_recorded(tmp_path)
+    config, _, recorder, _, _ = recorded
     first = config.pebble.first_session_step
     assert first % config.sac.critic_target_update_every == 0  # the case where the old loop moved it 101 times
     updates = Counter(recorder.steps("update"))
@@ -79,3 +93,34 @@ def test_reset_updates_follow_bpref_update_after_reset(tmp_path):
     # every other step: one update, and a target step when the step is on the period
     assert all(updates[t] == 1 for t in range(config.pebble.num_seed_steps, STEPS) if t != first)
     assert all(polyak[t] == (t % period == 0) for t in range(config.pebble.num_seed_steps, STEPS) if t != first)
+
+
+def test_critic_is_reset_exactly_once_after_the_first_relabel(recorded):
+    config, _, recorder, _, _ = recorded
+    first = config.pebble.first_session_step
+    assert recorder.steps("reset_critic") == [first]
+    reset = recorder.index("reset_critic", first)
+    assert recorder.index("relabel", first) < reset  # the new critic learns r_hat, not zeros
+    assert all(i > reset for i, event in enumerate(recorder.events) if event == ("update", first))
+
+
+def test_intrinsic_reward_exactly_in_the_unsupervised_phase(recorded):
+    config, _, recorder, _, _ = recorded
+    seed, first = config.pebble.num_seed_steps, config.pebble.first_session_step
+    assert recorder.steps("intrinsic") == list(range(seed, first))
+    assert min(recorder.steps("extrinsic")) == first
+    assert recorder.steps("update")[0] == seed  # random actions and no update before
+
+
+def test_every_session_relabels_the_buffer(recorded):
+    config, _, recorder, sessions, _ = recorded
+    first, every = config.pebble.first_session_step, config.pebble.session_every
+    assert sessions == list(range(first, STEPS, every)) == [1000, 1500, 2000]
+    assert recorder.steps("relabel") == sessions
+
+
+def test_the_buffer_stores_terminated_not_done(recorded):
+    _, parts, _, _, flags = recorded
+    terminated, truncated = flags[:, 0], flags[:, 1]
+    assert terminated.sum() == 1 and truncated.sum() >= 5  # both kinds of episode end happened
+    np.testing.assert_array_equal(parts.buffer.terminated[:STEPS].astype(bool).ravel(), terminated)

@@ -209,3 +209,29 @@ def test_a_buffer_without_bonuses_refuses_a_bonus_relabel_and_loads_without_them
     meta.write_text(meta.read_text().replace(', "bonuses": false', ""))
     assert "bonuses" not in meta.read_text()
     assert ReplayBuffer.load(tmp_path / "buf").bonuses is None
+
+
+def test_an_episode_leaves_the_index_the_moment_its_first_row_is_overwritten():
+    """Mid-episode, the running episode overwrites an older complete one: that episode must
+    stop being read at once (segments, REED's pairs, the teacher's reference returns), not when
+    the running episode ends."""
+    buffer = ReplayBuffer(2, 1, capacity=10)
+    lengths = [4, 5]  # global rows 0-3 and 4-8; the third episode starts at global row 9
+    t = 0
+    for length in lengths:
+        for i in range(length):
+            buffer.add(np.full(2, t, np.float32), np.zeros(1, np.float32), 0.0, float(t), np.full(2, t + 1, np.float32),
+                       False, i == length - 1)
+            t += 1
+    for _ in range(2):  # rows 9 and 10 of the running episode: 10 overwrites ring row 0 (episode 0)
+        buffer.add(np.full(2, t, np.float32), np.zeros(1, np.float32), 0.0, float(t), np.full(2, t + 1, np.float32), False, False)
+        t += 1
+    assert buffer.num_episodes == 1
+    np.testing.assert_array_equal(buffer.recent_episode_returns(10), [4 + 5 + 6 + 7 + 8])
+    segments = buffer.sample_segments(50, 4, np.random.default_rng(0))
+    assert set(np.unique(segments.obs[:, :, 0])) <= set(range(4, 9))
+    index, target = buffer.future_pairs(2)
+    starts = buffer.obs[index, 0]
+    ends = buffer.next_obs[target, 0]
+    np.testing.assert_array_equal(ends - starts, 2)  # no pair across an episode boundary
+    assert 0 not in starts and 1 not in starts  # episode 0 is gone

@@ -1,8 +1,9 @@
 import json
+import warnings
 
 import pytest
 
-from reedrl.errors import ConfigError, UnknownNameError
+from reedrl.errors import BudgetWarning, ConfigError, UnknownNameError
 from reedrl.experiments.config import RunConfig, parse_override
 from reedrl.experiments.presets import QUERIES_PER_SESSION, TASK_PRESETS, resolve_config
 
@@ -16,21 +17,72 @@ def test_presets_follow_the_paper_tables():
     assert resolve_config("cheetah-run").sac.critic_lr == 1e-3
     quadruped = resolve_config("dmc/quadruped-walk")
     assert (quadruped.sac.actor_lr, quadruped.steps, quadruped.pebble.session_every) == (1e-4, 1_000_000, 30_000)
-    button = resolve_config("button-press")
+    with pytest.warns(BudgetWarning):  # next test
+        button = resolve_config("button-press")
     assert button.task == "metaworld/button-press-v3"
     assert (button.sac.hidden_units, button.sac.hidden_layers, button.sac.batch_size) == (256, 3, 1024)
-    assert (button.pebble.segment_length, button.pebble.session_every, button.pebble.feedback) == (25, 5000, 10_000)
-    assert resolve_config("metaworld/sweep-into-v3").steps == 1_000_000
+    assert (button.pebble.segment_length, button.pebble.session_every, button.pebble.feedback_requested) == (25, 5000, 10_000)
+    with pytest.warns(BudgetWarning):
+        assert resolve_config("metaworld/sweep-into-v3").steps == 1_000_000
     assert len(TASK_PRESETS) == 9
 
 
 @pytest.mark.parametrize("suite,task", [("dmc", "walker-walk"), ("metaworld", "door-open")])
 def test_feedback_amount_selects_queries_per_session(suite, task):
     for budget, m in QUERIES_PER_SESSION[suite].items():
-        config = resolve_config(task, overrides={"pebble.feedback": budget})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", BudgetWarning)  # MetaWorld: next test
+            config = resolve_config(task, overrides={"pebble.feedback": budget})
         assert config.pebble.queries_per_session == m
         # the paper sets M so that feedback always ends at the same episode
-        assert config.pebble.num_sessions == budget // m + (budget % m > 0)
+        assert config.pebble.feedback_requested in (None, budget)
+        assert config.pebble.num_sessions == -(-config.pebble.feedback // m)
+
+
+# Paper T3/T4 MetaWorld: 500k steps (1M sweep-into), K = 5k, first session at 1000 + 9000.
+SPENDABLE = {
+    ("button-press", 10_000): 4900, ("button-press", 20_000): 9800, ("window-open", 5000): 2450,
+    ("door-open", 2500): 1176, ("sweep-into", 10_000): 9900, ("sweep-into", 2500): 2376,
+}
+
+
+@pytest.mark.parametrize("task,budget", sorted(SPENDABLE))
+def test_a_paper_budget_its_schedule_cannot_spend_warns_and_resolves_to_what_it_can(task, budget):
+    with pytest.warns(BudgetWarning, match=f"pebble.feedback={SPENDABLE[task, budget]} "):
+        config = resolve_config(task, overrides={"pebble.feedback": budget})
+    assert (config.pebble.feedback, config.pebble.feedback_requested) == (SPENDABLE[task, budget], budget)
+    assert config.pebble.spendable_feedback(config.steps) == config.pebble.feedback
+    assert json.loads(config.to_json())["pebble"]["feedback_requested"] == budget  # written to config.json
+
+
+def test_dmc_paper_budgets_are_spendable_and_warn_nothing():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for task in ("walker-walk", "cheetah-run", "quadruped-walk"):
+            for budget in QUERIES_PER_SESSION["dmc"]:
+                config = resolve_config(task, overrides={"pebble.feedback": budget})
+                assert config.pebble.feedback_requested is None
+                assert config.pebble.spendable_feedback(config.steps) == budget
+
+
+@pytest.mark.parametrize("overrides,fields", [
+    ({"steps": 20_000}, "steps"),  # DMC: one session of 50 fits
+    ({"pebble.session_every": 100_000}, "pebble.session_every"),
+    ({"pebble.feedback": 300, "pebble.queries_per_session": 5}, "pebble.queries_per_session"),
+])
+def test_an_explicit_schedule_that_cannot_spend_the_budget_is_an_error_naming_the_fields(overrides, fields):
+    with pytest.raises(ConfigError, match=f"cannot be spent.*{fields}"):
+        resolve_config("walker-walk", overrides=overrides)
+
+
+def test_spendable_feedback_counts_sessions_below_the_last_step():
+    from reedrl.algorithms.config import PebbleConfig
+
+    pebble = PebbleConfig(num_seed_steps=10, num_unsup_steps=90, feedback=100, queries_per_session=10, session_every=50)
+    assert pebble.spendable_feedback(100) == 0  # the first session would be at step 100
+    assert pebble.spendable_feedback(101) == 10
+    assert pebble.spendable_feedback(151) == 20 and pebble.spendable_feedback(150) == 10
+    assert pebble.spendable_feedback(10_000) == 100  # capped by the budget
 
 
 def test_feedback_outside_the_table_needs_explicit_m():

@@ -39,6 +39,13 @@ def read_csv(path):
         (["train", "walker-walk", "--reward-obs", "pixels", "--reward-net", "base"], "reward.network=saf"),
         (["train", "toy/point-reach", "--reward-obs", "pixels"], "no image observations"),
         (["train", "walker-walk", "--reward-obs", "pixels", "--set", "reed.augmentation=medium"], "weak, strong"),
+        (["train", "walker-walk", "--set", "pebble.num_seed_steps=0"], "pebble.num_seed_steps must be >= 1"),
+        (["train", "walker-walk", "--algo", "sac", "--set", "pebble.num_seed_steps=0"], "pebble.num_seed_steps must be >= 1"),
+        (["train", "walker-walk", "--set", "pebble.num_seed_steps=5"], "k + 1 buffered states"),
+        (["train", "walker-walk", "--set", "pebble.num_seed_steps=100", "--set", "pebble.num_unsup_steps=100"],
+         "needs a complete episode"),
+        (["train", "walker-walk", "--steps", "20000"], "pebble.feedback=500 cannot be spent"),
+        (["train", "button-press", "--steps", "100000"], "pebble.feedback=10000 cannot be spent"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle):
@@ -48,6 +55,24 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle)
     assert len(lines) == 1 and lines[0].startswith("reedrl: error:"), result.stderr
     assert needle in lines[0]
     assert not (tmp_path / "runs").exists()
+
+
+def test_an_out_folder_that_cannot_be_created_is_one_line_exit_2(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    result = run_cli("train", "toy/point-reach", "--out", str(blocker / "runs"), timeout=60)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("reedrl: error: --out "), result.stderr
+    assert str(blocker / "runs") in lines[0] and "cannot create the run folder" in lines[0]
+
+
+def test_a_paper_budget_the_schedule_cannot_spend_warns_in_one_line_and_is_resolved(tmp_path):
+    result = run_cli("train", "button-press", "--print-config", timeout=60)
+    assert result.returncode == 0, result.stderr
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("reedrl: warning:")]
+    assert len(warnings) == 1 and "pebble.feedback=4900" in warnings[0] and "10000" in warnings[0]
+    assert '"feedback": 4900' in result.stdout and '"feedback_requested": 10000' in result.stdout
 
 
 def test_resume_refuses_missing_corrupt_and_foreign_directories(tmp_path):

@@ -9,14 +9,19 @@ from reedrl.errors import ConfigError
 
 @dataclass(frozen=True)
 class PebbleConfig:
-    """When and how feedback is asked for; used by ``algo=pebble`` (ignored by ``algo=sac``)."""
+    """When and how feedback is asked for; used by ``algo=pebble``. ``algo=sac`` reads only
+    ``num_seed_steps`` (its random-action warm-up); every other field is ignored by it."""
 
     num_seed_steps: int = 1000
-    """Uniform-random actions at the start (SPEC.md / B-Pref ``num_seed_steps``)."""
+    """Uniform-random actions at the start, for ``algo=sac`` too (SPEC.md / B-Pref ``num_seed_steps``)."""
     num_unsup_steps: int = 9000
     """Unsupervised state-entropy exploration after the seed steps (paper Sec. 5: 9000)."""
     feedback: int = 500
     """Total query budget (skipped queries count against it). Paper Table 1 headline: 500 DMC, 10k MetaWorld."""
+    feedback_requested: int | None = None
+    """The paper's amount a preset asked for when the schedule can spend only ``feedback``
+    (MetaWorld: 98 sessions of M fit in 500k steps; set by ``resolve_config`` with a
+    :class:`~reedrl.errors.BudgetWarning`); None when ``feedback`` is what was asked."""
     queries_per_session: int = 50
     """M, queries per feedback session; the presets set it from the paper's budget/M table (Table 4)."""
     session_every: int = 20_000
@@ -60,6 +65,14 @@ class PebbleConfig:
     def first_session_step(self) -> int:
         """Environment step at which the unsupervised phase ends and the first session runs."""
         return self.num_seed_steps + self.num_unsup_steps
+
+    def spendable_feedback(self, steps: int) -> int:
+        """Queries a run of ``steps`` environment steps asks at most: M at each session step
+        ``first_session_step + i K`` below ``steps``, until ``feedback`` is spent."""
+        if self.first_session_step >= steps:
+            return 0
+        sessions = (steps - 1 - self.first_session_step) // self.session_every + 1
+        return min(self.feedback, sessions * self.queries_per_session)
 
     @property
     def num_sessions(self) -> int:

@@ -116,7 +116,10 @@ class ReplayBuffer:
         if episode_end:
             self._episodes.append((self._episode_start, self.total_added - self._episode_start))
             self._episode_start = self.total_added
-            self._drop_overwritten_episodes()
+        # At every add, not only at episode ends: the running episode overwrites older ones
+        # mid-episode, and an episode with a row overwritten must not be read (segments, REED
+        # pairs, reference returns would mix two episodes).
+        self._drop_overwritten_episodes()
 
     def _drop_overwritten_episodes(self) -> None:
         oldest_kept = self.total_added - self.capacity

@@ -12,6 +12,7 @@ from typing import Any
 import yaml
 
 from reedrl.agents import SACConfig
+from reedrl.agents.state_entropy import StateEntropyConfig
 from reedrl.algorithms.config import PebbleConfig
 from reedrl.envs.pixels import PixelConfig
 from reedrl.errors import ConfigError
@@ -109,6 +110,16 @@ class RunConfig:
             raise ConfigError(f"replay_capacity must be positive, got {self.replay_capacity}")
         if self.episode_length is not None and self.episode_length <= 0:
             raise ConfigError(f"episode_length must be positive, got {self.episode_length}")
+        if self.pebble.num_seed_steps < 1:
+            raise ConfigError(
+                f"pebble.num_seed_steps must be >= 1 (the first SAC update samples a buffered transition), got {self.pebble.num_seed_steps}"
+            )
+        entropy_k = StateEntropyConfig().k
+        if self.algo == "pebble" and self.pebble.num_unsup_steps > 0 and self.pebble.num_seed_steps < entropy_k + 1:
+            raise ConfigError(
+                f"pebble.num_seed_steps must be >= {entropy_k + 1} with pebble.num_unsup_steps > 0: PEBBLE's "
+                f"state entropy (k-NN, k = {entropy_k}) needs k + 1 buffered states, got {self.pebble.num_seed_steps}"
+            )
         _check_learning_rates(self)
 
     @property

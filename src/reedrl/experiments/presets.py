@@ -16,10 +16,12 @@ With ``reward.obs=pixels`` the image-observation layers apply after the state on
 
 from __future__ import annotations
 
+import dataclasses
+import warnings
 from typing import Any
 
 from reedrl.envs import canonical_task_name
-from reedrl.errors import ConfigError, UnknownNameError
+from reedrl.errors import BudgetWarning, ConfigError, UnknownNameError
 from reedrl.experiments.config import RunConfig, nested_update
 
 # Feedback budget -> queries per session M (Paper T4). Keys are total queries.
@@ -215,11 +217,45 @@ def resolve_config(
         # REED and the image-aug ablation share the SAF network's encoders (paper Sec. 4, App.
         # "Image Aug. Task Details"); frames need its separate (conv) state encoder.
         layers["reward.network"] = "saf"
+    explicit = set(user)  # before M is filled in from the paper's table
     if "pebble.feedback" in user and "pebble.queries_per_session" not in user:
         user["pebble.queries_per_session"] = _queries_for(suite, user["pebble.feedback"])
     base = RunConfig(task=name, algo="sac").to_dict()
     merged = nested_update(base, {**layers, **user, "algo": algo, "task": name, "aux": aux})
-    return RunConfig.from_dict(merged)
+    config = RunConfig.from_dict(merged)
+    if algo == "pebble":
+        config = _spendable_budget(config, suite, explicit)
+    return config
+
+
+_SCHEDULE_FIELDS = ("steps", "pebble.session_every", "pebble.num_seed_steps", "pebble.num_unsup_steps",
+                    "pebble.queries_per_session")
+
+
+def _spendable_budget(config: RunConfig, suite: str, user: set[str]) -> RunConfig:
+    """A budget the schedule cannot spend: an error naming the fields, or -- where the paper's
+    own tables disagree (a paper amount with the presets' schedule: MetaWorld's 500k steps, K =
+    5k and first session at 10k fit 98 sessions) -- a :class:`BudgetWarning` and the config
+    resolved to the spendable budget, with the asked one in ``pebble.feedback_requested``."""
+    pebble = config.pebble
+    spendable = pebble.spendable_feedback(config.steps)
+    if spendable >= pebble.feedback:
+        return config
+    fits = f"{config.steps} steps with the first session at {pebble.first_session_step} and K = {pebble.session_every} " \
+           f"fit {spendable // pebble.queries_per_session} sessions of M = {pebble.queries_per_session}: {spendable} queries"
+    explicit = [key for key in _SCHEDULE_FIELDS if key in user]
+    if explicit or pebble.feedback not in QUERIES_PER_SESSION.get(suite, {}) or spendable == 0:
+        raise ConfigError(
+            f"pebble.feedback={pebble.feedback} cannot be spent: {fits}; lower pebble.feedback or change "
+            f"{', '.join(explicit or _SCHEDULE_FIELDS)}"
+        )
+    warnings.warn(BudgetWarning(
+        f"{config.task}: the paper's budget of {pebble.feedback} queries cannot be spent ({fits}; the paper's Tables 3 "
+        f"and 4 disagree here): this run uses pebble.feedback={spendable} (pebble.feedback_requested={pebble.feedback})"
+    ), stacklevel=3)
+    return dataclasses.replace(
+        config, pebble=dataclasses.replace(pebble, feedback=spendable, feedback_requested=pebble.feedback)
+    )
 
 
 def _queries_for(suite: str, feedback: Any) -> int:

@@ -12,13 +12,14 @@ import numpy as np
 import torch
 
 from reedrl.agents import SACAgent, StateEntropyReward
+from reedrl.agents.state_entropy import StateEntropyConfig
 from reedrl.algorithms.pebble import LoopComponents, LoopState, PebbleLoop
 from reedrl.algorithms.probe import PROBE_FILE, RewardProbe
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
 from reedrl.envs import pixels as pixel_envs
-from reedrl.errors import RunDirectoryError
+from reedrl.errors import ConfigError, RunDirectoryError
 from reedrl.experiments.config import RunConfig
 from reedrl.experiments.logger import RunLogger
 from reedrl.experiments.reward_reuse import (
@@ -74,7 +75,7 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
         )
     if config.algo == "pebble":
         pebble = config.pebble
-        parts.entropy = StateEntropyReward(k=5, device=device)
+        parts.entropy = StateEntropyReward(k=StateEntropyConfig().k, device=device)
         parts.reward_model = RewardEnsemble(
             frames or obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
         )
@@ -263,7 +264,10 @@ def default_run_name(config: RunConfig) -> str:
 
 
 def new_run(config: RunConfig, out: Path, name: str | None = None) -> RunDirectory:
-    run_dir = RunDirectory.create(Path(out) / (name or default_run_name(config)), config)
+    try:
+        run_dir = RunDirectory.create(Path(out) / (name or default_run_name(config)), config)
+    except OSError as exc:  # a parent that is a file, read-only, a missing device, ...
+        raise RunDirectoryError(f"--out {out}: cannot create the run folder there ({exc.strerror or exc})") from None
     if config.reward_from is not None:
         write_reward_source(run_dir.path, config)
     return run_dir
@@ -279,6 +283,12 @@ def check_components(config: RunConfig) -> None:
     if config.algo == "pebble":
         pebble = config.pebble
         episode_length = make_env(config.task, seed=0, episode_length=config.episode_length).episode_length
+        if pebble.first_session_step < episode_length:
+            # The first session draws its segments from complete episodes.
+            raise ConfigError(
+                f"pebble.num_seed_steps + pebble.num_unsup_steps = {pebble.first_session_step}: the first feedback "
+                f"session needs a complete episode ({episode_length} steps on {config.task}) before it"
+            )
         make_teacher(
             pebble.teacher,
             segment_length=pebble.segment_length,

@@ -9,10 +9,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
-from reedrl.errors import ReedrlError, RunDirectoryError
+from reedrl.errors import BudgetWarning, ReedrlError, RunDirectoryError
 
 EXIT_USAGE = 2
 
@@ -189,8 +190,25 @@ def _report_runs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+    """Our warnings (a budget resolved to what can be spent) as one ``reedrl: warning:`` line."""
+    if issubclass(category, BudgetWarning):
+        print(f"reedrl: warning: {message}", file=sys.stderr)
+    else:
+        _default_show_warning(message, category, filename, lineno, file, line)
+
+
+_default_show_warning = warnings.showwarning
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        return _main(args)
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         if args.command == "train":
             return _train(args)
