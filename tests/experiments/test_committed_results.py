@@ -23,7 +23,10 @@ def test_cpu_mini_tables_regenerate_identically(subdir, extra, tmp_path, monkeyp
         pytest.skip("no committed cpu-mini runs in this checkout")
     assert main(["report", str(RESULTS / "runs"), "--out", str(tmp_path), *extra]) == 0
     expected = committed_text_files(expected_dir)
-    assert {p.name for p in expected} >= {"normalized_returns.md", "final_returns.csv", "stability.csv", "report.md"}
+    assert {p.name for p in expected} >= {
+        "normalized_returns.md", "final_returns.csv", "stability.csv", "aggregates.csv", "probability_of_improvement.md",
+        "performance_profiles.csv", "report.md",
+    }
     for path in expected:
         regenerated = tmp_path / path.name
         assert regenerated.is_file(), f"{path.name} was not regenerated"

@@ -7,14 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from reedrl.errors import ReportError, RunDirectoryError, UnknownNameError
+from reedrl.errors import ConfigError, ReportError, RunDirectoryError, UnknownNameError
+from reedrl.experiments import report_stats
 from reedrl.experiments.presets import resolve_config
 from reedrl.experiments.report import (
     build_report,
     discover_runs,
     format_feedback,
     method_name,
+    probe_rank_correlation,
     probe_variance,
+    standardised_probe_variance,
 )
 from reedrl.experiments.report_render import to_latex, to_markdown, write_report
 from tests.conftest import run_cli
@@ -23,10 +26,13 @@ STEPS = [10_000, 20_000, 30_000]
 WALKER_SAC = [[100.0, 200.0, 400.0], [300.0, 200.0, 400.0]]  # two seeds
 WALKER_REF = np.mean(WALKER_SAC, axis=0)  # [200, 200, 400]
 PROBE = [[0.0, 1.0], [2.0, 1.0], [4.0, 1.0]]  # per-transition variances 8/3 and 0 -> 4/3
+BUTTON_SPENT = 4900  # MetaWorld's 10k budget: 98 sessions of 50 fit in 500k steps
 
 
-def write_run(root, name, config, returns, steps=STEPS, finished=True, probe=None, source=None, success=None):
-    """A run directory as RunDirectory and the training loop write it."""
+def write_run(root, name, config, returns, steps=STEPS, finished=True, probe=None, source=None, success=None,
+              feedback_used=None):
+    """A run directory as RunDirectory and the training loop write it (``feedback_used``: the
+    summary's queries asked, the whole budget unless given)."""
     path = root / name
     path.mkdir(parents=True)
     meta = {"reedrl_run": "0.1.0", "git_commit": "0123456789abcdef", "config": config.to_dict()}
@@ -39,7 +45,9 @@ def write_run(root, name, config, returns, steps=STEPS, finished=True, probe=Non
         for i, (step, value) in enumerate(zip(steps, returns, strict=True)):
             writer.writerow([step, i, value, 0.0, success[i], 0, 0, math.nan, 1.0])
     if finished:
-        (path / "summary.json").write_text(json.dumps({"task": config.task, "seed": config.seed, "wall_time_s": 360.0, "device": "cpu"}))
+        used = (config.pebble.feedback if config.algo == "pebble" else 0) if feedback_used is None else feedback_used
+        summary = {"task": config.task, "seed": config.seed, "wall_time_s": 360.0, "device": "cpu", "feedback_used": used}
+        (path / "summary.json").write_text(json.dumps(summary))
     if probe is not None:
         with open(path / "reward_probe.csv", "w", newline="") as f:
             writer = csv.writer(f)
@@ -86,7 +94,8 @@ def runs_dir(tmp_path_factory):
     source = {"reedrl_run": "0.1.0", "config": pebble(seed=0).to_dict()}
     write_run(root, "reuse/walker-reuse-s0", sac(seed=0, reward_from=str(root / "sweep/walker-pebble-s0")), 0.8 * WALKER_REF, source=source)
     # MetaWorld button press without any SAC reference
-    write_run(root, "mw/button-pebble-s0", pebble("button-press", feedback=10_000), [10.0, 20.0, 30.0], success=[0.0, 0.5, 1.0])
+    write_run(root, "mw/button-pebble-s0", pebble("button-press", feedback=10_000), [10.0, 20.0, 30.0], success=[0.0, 0.5, 1.0],
+              feedback_used=BUTTON_SPENT)
     # not runs: a foreign config.json and an empty folder
     (root / "other").mkdir()
     (root / "other" / "config.json").write_text(json.dumps({"lr": 1}))
@@ -131,7 +140,7 @@ def test_mean_row_covers_methods_present_in_every_row(report):
     table = report.main
     mean_row = ("Mean", None)
     # walker 500/50 and button press (n/a: no reference) -> no method has a value in every row
-    assert ("metaworld/button-press-v3", 10_000) in table.rows
+    assert ("metaworld/button-press-v3", BUTTON_SPENT) in table.rows
     assert mean_row not in table.rows
 
 
@@ -139,7 +148,7 @@ def test_missing_reference_is_named_and_strict_makes_it_an_error(runs_dir, repor
     note = "no ground-truth SAC runs for task metaworld/button-press-v3: normalised returns for metaworld/button-press-v3 cannot be computed"
     assert report.missing_references == ["metaworld/button-press-v3"]
     assert note in report.notes
-    assert report.main.text(("metaworld/button-press-v3", 10_000), "PEBBLE") == "n/a"
+    assert report.main.text(("metaworld/button-press-v3", BUTTON_SPENT), "PEBBLE") == "n/a"
     with pytest.raises(ReportError, match="metaworld/button-press-v3"):
         build_report(runs_dir, strict=True)
     write_report(report, tmp_path, figures=False)
@@ -191,12 +200,66 @@ def test_main_table_teacher_can_be_chosen(runs_dir):
 def test_stability_is_the_mean_over_probe_transitions_of_the_variance_across_updates(report):
     assert probe_variance(np.array(PROBE)) == pytest.approx((8 / 3 + 0) / 2)
     table = report.stability
-    cell = table.cell(("dmc/walker-walk", 500, "oracle"), "PEBBLE")
-    # seed 1's probe is twice seed 0's, so its variance is four times as large
+    row = ("dmc/walker-walk", 500, "oracle")
+    assert [r for r in table.rows if r[:3] == row] == [
+        (*row, "variance (paper)"), (*row, "standardised variance"), (*row, "rank correlation"),
+    ]
+    cell = table.cell((*row, "variance (paper)"), "PEBBLE")
+    # seed 1's probe is twice seed 0's, so its variance is four times as large...
     assert cell.values == pytest.approx((4 / 3, 16 / 3))
     assert cell.mean == pytest.approx(10 / 3) and cell.n == 2
+    # ...but not its standardised variance nor its rank correlation. Standardised, PROBE's
+    # updates are [-1, 1], [1, -1], [1, -1]: each transition's variance is 1 - (1/3)^2 = 8/9;
+    # the rank correlations of the two consecutive pairs are -1 and 1.
+    assert table.cell((*row, "standardised variance"), "PEBBLE").values == pytest.approx((8 / 9, 8 / 9))
+    assert table.cell((*row, "rank correlation"), "PEBBLE").values == pytest.approx((0.0, 0.0))
     assert table.bold == set()  # one method per row: nothing to compare
     assert any("without reward_probe.csv" in n and "sweep/walker-reed-s0" in n for n in report.notes)
+
+
+def test_standardised_variance_and_rank_correlation_ignore_each_updates_scale_and_shift():
+    rng = np.random.default_rng(0)
+    predictions = rng.normal(size=(6, 40))
+    rescaled = predictions.copy()
+    rescaled[2] = 7.0 * rescaled[2] - 3.0  # one update's reward on another scale and shift
+    rescaled[4] = 0.1 * rescaled[4] + 50.0
+    assert standardised_probe_variance(rescaled) == pytest.approx(standardised_probe_variance(predictions), rel=1e-12)
+    assert probe_rank_correlation(rescaled) == pytest.approx(probe_rank_correlation(predictions), rel=1e-12)
+    assert probe_variance(rescaled) > 10 * probe_variance(predictions)  # the paper's number is not invariant
+
+
+def test_standardised_variance_is_zero_for_updates_equal_up_to_scale_and_one_for_reversed_ones():
+    # [0, 1, 2] and [0, 10, 20]: the same reward on two scales. Without the standardisation this
+    # would be the raw variance, (0 + 4.5^2 + 9^2) / 3 = 33.75.
+    scaled = np.array([[0.0, 1.0, 2.0], [0.0, 10.0, 20.0]])
+    assert probe_variance(scaled) == pytest.approx(33.75)
+    assert standardised_probe_variance(scaled) == pytest.approx(0.0, abs=1e-12)
+    assert probe_rank_correlation(scaled) == pytest.approx(1.0)
+    # reversed: z and -z average to 0 at each transition, leaving the mean of z^2 = 1
+    reversed_ = np.array([[1.0, 2.0, 3.0], [30.0, 20.0, 10.0]])
+    assert standardised_probe_variance(reversed_) == pytest.approx(1.0)
+    assert probe_rank_correlation(reversed_) == pytest.approx(-1.0)
+
+
+def test_rank_correlation_is_spearmans_averaged_over_consecutive_pairs():
+    from scipy.stats import spearmanr
+
+    # [1, 2, 3, 4] vs [1, 2, 4, 3]: 1 - 6 * 2 / (4 * 15) = 0.8; then [1, 2, 4, 3] vs itself: 1
+    predictions = np.array([[1.0, 2.0, 3.0, 4.0], [10.0, 20.0, 40.0, 30.0], [0.1, 0.2, 0.4, 0.3]])
+    assert probe_rank_correlation(predictions) == pytest.approx((0.8 + 1.0) / 2)
+    rng = np.random.default_rng(1)
+    tied = rng.integers(0, 5, size=(5, 30)).astype(float)  # ties get their average rank, as spearmanr
+    expected = np.mean([spearmanr(tied[u], tied[u + 1]).statistic for u in range(4)])
+    assert probe_rank_correlation(tied) == pytest.approx(expected)
+
+
+def test_scale_free_stability_needs_two_transitions_and_no_constant_update():
+    with pytest.raises(ConfigError, match="constant"):
+        standardised_probe_variance(np.array([[1.0, 2.0], [3.0, 3.0]]))
+    with pytest.raises(ConfigError, match="constant"):
+        probe_rank_correlation(np.array([[1.0, 1.0], [3.0, 2.0]]))
+    with pytest.raises(ConfigError, match="transitions >= 2"):
+        standardised_probe_variance(np.array([[1.0], [2.0]]))
 
 
 def test_reuse_compares_the_joint_and_reused_policies(report):
@@ -214,14 +277,14 @@ def test_reuse_compares_the_joint_and_reused_policies(report):
 
 def test_learning_curves_have_the_reference_in_every_panel_and_success_for_metaworld(report):
     panels = report.learning_curves()
-    assert list(panels) == [("dmc/walker-walk", 500), ("dmc/walker-walk", 50), ("metaworld/button-press-v3", 10_000)]
+    assert list(panels) == [("dmc/walker-walk", 500), ("dmc/walker-walk", 50), ("metaworld/button-press-v3", BUTTON_SPENT)]
     for key in [("dmc/walker-walk", 500), ("dmc/walker-walk", 50)]:
         assert panels[key][0][0] == "SAC"
     pebble_500 = dict(panels[("dmc/walker-walk", 500)])["PEBBLE"]
     assert pebble_500.mean == pytest.approx(0.6 * WALKER_REF) and pebble_500.n == 2
     reed_500 = dict(panels[("dmc/walker-walk", 500)])["REED (contrastive)"]
     assert reed_500.steps.tolist() == STEPS  # only the steps both seeds have
-    button = dict(panels[("metaworld/button-press-v3", 10_000)])["PEBBLE"]
+    button = dict(panels[("metaworld/button-press-v3", BUTTON_SPENT)])["PEBBLE"]
     assert button.mean.tolist() == [0.0, 0.5, 1.0]
 
 
@@ -230,7 +293,10 @@ def test_write_report_creates_every_file(report, tmp_path):
     expected = [
         "normalized_returns.md", "normalized_returns.csv", "normalized_returns.tex", "teachers.md", "teachers.csv",
         "teachers.tex", "learning_curves.png", "learning_curves.pdf", "stability.png", "stability.pdf",
-        "stability.csv", "reuse.png", "reuse.pdf", "report.md",
+        "stability.csv", "reuse.png", "reuse.pdf", "aggregates.md", "aggregates.csv", "aggregates.tex",
+        "aggregates.png", "aggregates.pdf", "probability_of_improvement.md", "probability_of_improvement.csv",
+        "probability_of_improvement.tex", "performance_profiles.csv", "performance_profiles.png",
+        "performance_profiles.pdf", "report.md",
     ]
     for name in expected:
         assert (tmp_path / name).stat().st_size > 0, name
@@ -367,3 +433,174 @@ def test_from_step_drops_the_early_points_that_dominate_short_runs(tmp_path):
     late = build_report(tmp_path, from_step=STEPS[1]).main.cell(("dmc/walker-walk", 500), "PEBBLE")
     assert every_step.mean == pytest.approx((6.0 + 0.5 + 0.5) / 3)
     assert late.mean == pytest.approx(0.5)
+
+
+# --------------------------------------------------------------------------- rliable aggregates
+def test_iqm_is_the_25_percent_trimmed_mean():
+    from scipy.stats import trim_mean
+
+    scores = np.array([8.0, 1.0, 7.0, 2.0, 6.0, 3.0, 5.0, 4.0])
+    assert report_stats.iqm(scores) == pytest.approx(4.5)  # the mean of 3, 4, 5, 6
+    assert report_stats.iqm(scores) == pytest.approx(trim_mean(scores, 0.25))
+    assert report_stats.iqm([0.0, 0.0, 1.0, 1.0, 100.0, -100.0]) == pytest.approx(0.5)  # outliers trimmed
+    assert report_stats.aggregate_mean(scores) == pytest.approx(4.5)
+    # (runs, tasks) as rliable: the IQM over every run of every task
+    assert report_stats.iqm(scores.reshape(4, 2)) == pytest.approx(4.5)
+
+
+def test_interval_estimates_are_seeded_percentile_bootstrap_intervals():
+    scores = np.array([0.2, 0.5, 0.55, 0.6, 0.65, 0.7, 1.4])
+    estimates = report_stats.interval_estimates(scores, ("a",), reps=2000)
+    assert estimates["IQM"].estimate == pytest.approx(report_stats.iqm(scores))
+    assert estimates["Mean"].estimate == pytest.approx(scores.mean())
+    for interval in estimates.values():
+        assert scores.min() <= interval.low < interval.estimate < interval.high <= scores.max()
+    assert report_stats.interval_estimates(scores, ("a",), reps=2000) == estimates  # the same key: the same draws
+    assert report_stats.interval_estimates(scores, ("b",), reps=2000) != estimates
+    # the vectorised replicates are rliable's statistics of each resample
+    from rliable import metrics
+
+    samples = report_stats.stratified_resample(scores[:, None], 50, np.random.default_rng(0))
+    assert report_stats._iqm_of_samples(samples) == pytest.approx([metrics.aggregate_iqm(x) for x in samples])
+    assert report_stats._mean_of_samples(samples) == pytest.approx([metrics.aggregate_mean(x) for x in samples])
+    single = report_stats.interval_estimates([0.3], ("a",))
+    assert single["IQM"].estimate == 0.3 and not single["IQM"].has_interval
+
+
+def test_probability_of_improvement_of_a_clearly_better_and_an_identical_method():
+    rng = np.random.default_rng(0)
+    baseline = rng.normal(0.5, 0.1, size=8)
+    better = report_stats.probability_of_improvement(baseline + 1.0, baseline, ("better",))
+    assert better.estimate == pytest.approx(1.0) and better.low > 0.5
+    same = report_stats.probability_of_improvement(baseline, baseline, ("same",))
+    assert same.estimate == pytest.approx(0.5) and same.low < 0.5 < same.high
+    worse = report_stats.probability_of_improvement(baseline - 1.0, baseline, ("worse",))
+    assert worse.estimate == pytest.approx(0.0) and worse.high < 0.5
+    # overlapping scores with a tie: the Mann-Whitney U over the 3 x 2 pairs, ties counting 1/2
+    x, y = np.array([1.0, 2.0, 3.0]), np.array([2.0, 0.0])
+    assert report_stats.probability_of_improvement(x, y, ("x",)).estimate == pytest.approx((1 + 1.5 + 2) / 6)
+    from rliable import metrics
+
+    xs = report_stats.stratified_resample(x[:, None], 20, np.random.default_rng(1))
+    ys = report_stats.stratified_resample(y[:, None], 20, np.random.default_rng(2))
+    assert report_stats._improvement_of_samples(xs, ys) == pytest.approx(
+        [metrics.probability_of_improvement(a, b) for a, b in zip(xs, ys, strict=True)])
+    with pytest.raises(ConfigError, match="two runs"):
+        report_stats.probability_of_improvement([1.0], y, ("x",))
+
+
+def test_performance_profile_is_the_fraction_of_runs_above_tau():
+    scores = np.array([0.1, 0.4, 0.4, 0.9])
+    taus = np.array([0.0, 0.4, 0.5, 1.0])
+    profile = report_stats.performance_profile(scores, taus, ("p",), reps=500)
+    assert profile.fraction.tolist() == [1.0, 0.25, 0.25, 0.0]  # strictly above tau
+    assert np.all(profile.low <= profile.fraction) and np.all(profile.fraction <= profile.high)
+    from rliable import library
+
+    rliable_profile, _ = library.create_performance_profile({"m": scores[:, None]}, taus, reps=10)
+    assert profile.fraction.tolist() == pytest.approx(rliable_profile["m"].tolist())
+
+
+def test_report_aggregates_compare_each_method_with_pebble(report):
+    estimates, improvement = report.aggregates.estimates, report.aggregates.improvement
+    condition = ("dmc/walker-walk", 500, "oracle")
+    assert estimates.rows[:2] == [(*condition, "IQM"), (*condition, "Mean")]
+    assert "SAC (reused PEBBLE)" not in estimates.columns  # as the main table
+    # PEBBLE's seeds are 0.5 and 0.7: its mean is 0.6, resamples range over [0.5, 0.7]
+    mean = estimates.cell((*condition, "Mean"), "PEBBLE")
+    assert (mean.mean, mean.low, mean.high, mean.n) == (pytest.approx(0.6), pytest.approx(0.5), pytest.approx(0.7), 2)
+    assert estimates.text((*condition, "Mean"), "PEBBLE") == "0.60 [0.50, 0.70]"
+    assert estimates.text(("dmc/walker-walk", 50, "oracle", "IQM"), "PEBBLE") == "0.50 [n/a]"  # one seed
+    # REED's 0.9 beats both PEBBLE seeds in every resample; PEBBLE itself and single seeds: n/a
+    row = (*condition, "PEBBLE")
+    assert improvement.text(row, "REED (contrastive)") == "1.00 [1.00, 1.00]"
+    assert improvement.text(row, "PEBBLE") == "n/a"
+    assert improvement.text(row, "My method") == "n/a"
+    assert improvement.text(("dmc/walker-walk", 50, "oracle", "PEBBLE"), "REED (contrastive)") == "n/a"
+    # button press has no reference, so no normalised returns to aggregate
+    assert not any(r[0] == "metaworld/button-press-v3" for r in estimates.rows)
+
+
+def test_aggregate_tables_are_written_and_reproducible(report, tmp_path):
+    first, second = tmp_path / "a", tmp_path / "b"
+    write_report(report, first, figures=False)
+    write_report(build_report(report.root), second, figures=False)
+    text = (first / "report.md").read_text()
+    assert "## Aggregate statistics (rliable)" in text and "### Probability of improvement over PEBBLE" in text
+    assert "| dmc/walker-walk | 500 | oracle | PEBBLE | n/a | **" not in text  # no bold in interval tables
+    with open(first / "probability_of_improvement.csv", newline="") as f:
+        rows = {r["method"]: r for r in csv.DictReader(f) if r["feedback"] == "500" and r["teacher"] == "oracle"}
+    assert (rows["REED (contrastive)"]["estimate"], rows["REED (contrastive)"]["ci_low"], rows["PEBBLE"]["estimate"]) == ("1.0", "1.0", "")
+    with open(first / "performance_profiles.csv", newline="") as f:
+        profile = [r for r in csv.DictReader(f) if r["method"] == "PEBBLE" and r["feedback"] == "500" and r["teacher"] == "oracle"]
+    assert len(profile) == 101 and profile[0]["fraction"] == "1.0" and profile[-1]["fraction"] == "0.0"
+    names = sorted(p.name for p in first.iterdir())
+    assert {"aggregates.md", "aggregates.csv", "aggregates.tex", "performance_profiles.csv"} <= set(names)
+    assert names == sorted(p.name for p in second.iterdir())
+    for name in names:
+        assert (first / name).read_bytes() == (second / name).read_bytes(), name
+
+
+def test_a_labelled_plain_pebble_is_the_baseline(tmp_path):
+    write_run(tmp_path, "sac-s0", sac(seed=0), [100.0, 100.0, 100.0])
+    for seed in range(3):
+        write_run(tmp_path, f"pebble-s{seed}", pebble(seed=seed, label="pebble"), [50.0 + seed] * 3)
+        write_run(tmp_path, f"reed-s{seed}", pebble(seed=seed, aux="reed-contrastive", label="reed"), [40.0 + seed] * 3)
+    report = build_report(tmp_path)
+    row = ("dmc/walker-walk", 500, "oracle", "pebble")
+    assert report.aggregates.improvement.rows == [row]
+    assert report.aggregates.improvement.cell(row, "reed").mean == pytest.approx(0.0)
+
+
+# --------------------------------------------------------------------------- feedback spent
+def _set_config(path, **pebble_fields):
+    """Edit a written run's config.json as another reedrl version would have written it."""
+    meta = json.loads((path / "config.json").read_text())
+    for key, value in pebble_fields.items():
+        if value is None:
+            meta["config"]["pebble"].pop(key, None)
+        else:
+            meta["config"]["pebble"][key] = value
+    (path / "config.json").write_text(json.dumps(meta))
+
+
+def test_runs_are_grouped_under_the_feedback_they_spent(tmp_path):
+    write_run(tmp_path, "sac-s0", sac("button-press", seed=0), [10.0, 20.0, 40.0])
+    # an older reedrl: configured 10k, the schedule spent 4.9k
+    old = write_run(tmp_path, "old-s0", pebble("button-press", seed=0, feedback=10_000), [5.0, 10.0, 20.0], feedback_used=4900)
+    _set_config(old, feedback=10_000, feedback_requested=None)
+    # a newer one: the preset lowered pebble.feedback to 4.9k and kept the asked 10k
+    new = write_run(tmp_path, "new-s1", pebble("button-press", seed=1, feedback=10_000), [5.0, 10.0, 20.0], feedback_used=4900)
+    _set_config(new, feedback=4900, feedback_requested=10_000)
+    # unfinished (no summary): stays under its configured budget
+    unfinished = write_run(tmp_path, "old-s2", pebble("button-press", seed=2, feedback=10_000), [5.0, 10.0, 20.0], finished=False)
+    _set_config(unfinished, feedback=10_000, feedback_requested=None)
+    # a budget spent in full: no note
+    small = pebble("button-press", seed=0, feedback=1000, **{"pebble.queries_per_session": 20})
+    write_run(tmp_path, "small-s0", small, [5.0, 10.0, 20.0], feedback_used=1000)
+    # a reuse run of the old run's reward follows its source
+    source = {"reedrl_run": "0.1.0", "path": str(old), "config": json.loads((old / "config.json").read_text())["config"]}
+    write_run(tmp_path, "reuse-s0", sac("button-press", seed=0, reward_from=str(old)), [8.0, 16.0, 32.0], source=source)
+
+    report = build_report(tmp_path, include_unfinished=True)
+    feedback = {r.name: (r.feedback, r.configured_feedback) for r in report.runs}
+    assert feedback == {"sac-s0": (None, None), "old-s0": (4900, 10_000), "new-s1": (4900, 10_000),
+                        "old-s2": (10_000, None), "small-s0": (1000, None), "reuse-s0": (4900, 10_000)}
+    task = "metaworld/button-press-v3"
+    assert [r for r in report.main.rows if r[0] == task] == [(task, 10_000), (task, 4900), (task, 1000)]
+    assert report.main.cell((task, 4900), "PEBBLE").n == 2 and report.main.cell((task, 10_000), "PEBBLE").n == 1
+    assert report.reuse.rows == [(task, 4900, "oracle", "PEBBLE")]
+    notes = [n for n in report.notes if n.startswith("feedback:")]
+    assert notes == [f"feedback: {task}, oracle teacher: configured 10k, 4.9k spent: grouped under 4.9k "
+                     "(3 run(s) of PEBBLE, SAC (reused PEBBLE))"]
+
+
+# --------------------------------------------------------------------------- config differences
+def test_sac_seeds_are_compared_on_the_one_pebble_field_sac_reads(tmp_path):
+    write_run(tmp_path, "seed-steps/sac-0", sac(seed=0), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "seed-steps/sac-1", sac(seed=1, **{"pebble.num_seed_steps": 2000}), [1.0, 2.0, 3.0])
+    notes = build_report(tmp_path / "seed-steps").notes
+    assert "SAC on dmc/walker-walk: its seeds' configs differ in pebble.num_seed_steps (averaged together anyway)" in notes
+    write_run(tmp_path, "budget/sac-0", sac(seed=0), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "budget/sac-1", sac(seed=1, **{"pebble.feedback": 50}), [1.0, 2.0, 3.0])
+    assert not any("configs differ" in n for n in build_report(tmp_path / "budget").notes)

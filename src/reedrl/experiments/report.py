@@ -13,8 +13,19 @@ and ``report.md``, :mod:`reedrl.experiments.report_figures` the matplotlib figur
   config, never by label) of the same task; their mean eval-return curve over seeds is the
   denominator of the normalised return (paper Eq. 6, :func:`reedrl.metrics.normalized_return`),
   computed per seed of the learned-reward method at the evaluation steps both curves have.
+* Feedback: a learned run is grouped under the feedback it spent (``summary.json``'s
+  ``feedback_used``); where its schedule could not spend the configured budget
+  (``pebble.feedback``, or the ``pebble.feedback_requested`` a preset lowered it from) a note
+  names the budget. Unfinished runs (no summary) keep the configured budget.
 * Reward stability (paper App. H.1): per run, the variance of each probe transition's
   predicted reward across reward updates (``reward_probe.csv`` rows), averaged over the probe.
+  The BT loss fixes neither the reward's scale nor its shift, so two scale- and shift-free
+  measures stand beside it: the same variance after standardising each update's predictions
+  (:func:`standardised_probe_variance`) and the rank correlation of consecutive updates'
+  predictions (:func:`probe_rank_correlation`).
+* Aggregates (rliable, :mod:`reedrl.experiments.report_stats`): per condition and method, the
+  IQM and mean of the per-run normalised returns with 95% stratified bootstrap intervals, the
+  performance profile, and the probability of improvement over the condition's PEBBLE.
 * Reward reuse (paper App. H.2): SAC runs with ``reward_from`` belong to the condition and
   method of their source run (from ``reward_source.json``) and are compared with it.
 """
@@ -35,6 +46,8 @@ from typing import Any
 import numpy as np
 
 from reedrl.errors import ConfigError, ReportError, RunDirectoryError, UnknownNameError
+from reedrl.experiments import report_stats
+from reedrl.experiments.report_stats import Interval, Profile
 from reedrl.metrics import normalized_return
 
 CONFIG_FILE = "config.json"  # as reedrl.experiments.rundir (not imported: it pulls in torch)
@@ -67,8 +80,11 @@ REFERENCE_METHOD = "SAC"
 
 # Config fields allowed to differ between the seeds of one method (anything else is noted).
 _FREE_FIELDS = ("seed", "device", "threads", "label", "reward_from")
-# SAC (reference and reuse) never reads these, so presets may leave different values there.
+# SAC (reference and reuse) never reads these, so presets may leave different values there...
 _SAC_FREE_PREFIXES = ("pebble.", "reward.", "reed.", "aux", "rune.")
+# ...but for these: the SAC loop acts uniformly at random for its first num_seed_steps steps
+# and only then starts updating (reedrl.algorithms.pebble), whatever the algo.
+_SAC_READ_FIELDS = ("pebble.num_seed_steps",)
 
 
 # --------------------------------------------------------------------------- runs
@@ -95,6 +111,16 @@ class Run:
     success: np.ndarray
     probe_variance: float | None = None
     """Reward stability of a learned run (None without a usable ``reward_probe.csv``)."""
+    probe_standardised_variance: float | None = None
+    """The same after standardising each update's predictions (:func:`standardised_probe_variance`)."""
+    probe_rank_correlation: float | None = None
+    """Mean Spearman correlation of consecutive updates' predictions (:func:`probe_rank_correlation`)."""
+    configured_feedback: int | None = None
+    """The configured budget (``pebble.feedback``, or ``pebble.feedback_requested`` where a preset
+    lowered it to what the schedule can spend; a reuse run's source's) when it differs from
+    :attr:`feedback`, the feedback spent (``summary.json``); None when they are the same."""
+    source_path: str | None = None
+    """Reuse runs: where the source run was (its folder when the reuse run was made)."""
     git_commit: str | None = None
     """The reedrl commit the run was created with (config.json)."""
     wall_time_s: float | None = None
@@ -216,11 +242,61 @@ def probe_variance(predictions: np.ndarray) -> float:
 
     ``predictions``: ``(U, P)``, U >= 2 reward updates x P >= 1 probe transitions.
     """
-    predictions = np.asarray(predictions, dtype=np.float64)
-    if predictions.ndim != 2 or predictions.shape[0] < 2 or predictions.shape[1] < 1:
-        raise ConfigError(f"probe_variance needs (updates >= 2, transitions >= 1) predictions, got shape {predictions.shape}")
+    predictions = _check_probe(predictions, "probe_variance")
     # ddof=0: the variance over all of the run's updates (they are the population, not a sample)
     return float(np.var(predictions, axis=0).mean())
+
+
+def _check_probe(predictions: np.ndarray, name: str, min_transitions: int = 1) -> np.ndarray:
+    predictions = np.asarray(predictions, dtype=np.float64)
+    if predictions.ndim != 2 or predictions.shape[0] < 2 or predictions.shape[1] < min_transitions:
+        raise ConfigError(
+            f"{name} needs (updates >= 2, transitions >= {min_transitions}) predictions, got shape {predictions.shape}"
+        )
+    return predictions
+
+
+def _standardise_rows(values: np.ndarray, name: str) -> np.ndarray:
+    """Each row (update) to zero mean and unit s.d. (ddof=0) over its columns (transitions)."""
+    sd = values.std(axis=1, keepdims=True)
+    constant = np.flatnonzero(sd[:, 0] == 0)
+    if constant.size:
+        raise ConfigError(f"{name}: the predictions of update(s) {constant.tolist()} are constant over the probe")
+    return (values - values.mean(axis=1, keepdims=True)) / sd
+
+
+def standardised_probe_variance(predictions: np.ndarray) -> float:
+    """Reward stability free of the reward's scale and shift: each update's predictions are
+    standardised over the probe transitions (zero mean, unit s.d.), then, as in
+    :func:`probe_variance`, each transition's variance across updates is averaged over them.
+
+    Unchanged when an update's predictions are multiplied by a positive number or shifted,
+    which the Bradley-Terry loss leaves free. It is ``1 - mean_p(zbar_p^2)`` (``zbar_p``: the
+    transition's mean standardised prediction), so it lies in [0, 1]: 0 when every update
+    orders and spaces the probe alike, near 1 when consecutive updates are unrelated.
+    ``predictions``: ``(U, P)``, U >= 2 updates x P >= 2 transitions, no update constant.
+    """
+    name = "standardised_probe_variance"
+    standardised = _standardise_rows(_check_probe(predictions, name, min_transitions=2), name)
+    return float(np.var(standardised, axis=0).mean())
+
+
+def probe_rank_correlation(predictions: np.ndarray) -> float:
+    """Reward stability as agreement of order: the Spearman rank correlation between
+    consecutive updates' predictions on the probe transitions, averaged over the U - 1 pairs.
+    1: every update ranks the probe alike; higher is more stable. Free of any increasing
+    transformation of an update's predictions (its scale and shift included).
+
+    ``predictions``: ``(U, P)``, U >= 2 updates x P >= 2 transitions, no update constant;
+    tied predictions get their average rank (as ``scipy.stats.spearmanr``).
+    """
+    from scipy.stats import rankdata
+
+    name = "probe_rank_correlation"
+    predictions = _check_probe(predictions, name, min_transitions=2)
+    ranks = _standardise_rows(rankdata(predictions, axis=1), name)
+    # Pearson correlation of standardised ranks = the mean of their products
+    return float((ranks[1:] * ranks[:-1]).mean(axis=1).mean())
 
 
 def load_run(path: Path, root: Path) -> Run:
@@ -231,7 +307,7 @@ def load_run(path: Path, root: Path) -> Run:
     if not isinstance(task, str) or algo not in ("sac", "pebble"):
         raise _Skip(f"config.json has no usable task/algo (task={task!r}, algo={algo!r})")
     pebble = config.get("pebble") or {}
-    source_method = None
+    source_method = source_path = None
     feedback, teacher = pebble.get("feedback"), pebble.get("teacher")
     if algo == "sac" and config.get("reward_from") is None:
         kind, feedback, teacher = "reference", None, None
@@ -244,17 +320,29 @@ def load_run(path: Path, root: Path) -> Run:
         feedback, teacher = source_pebble.get("feedback"), source_pebble.get("teacher")
         source_method = method_name(source)
         method = method_name(config, source)
+        source_path = str(source_meta.get("path") or config["reward_from"])
     else:
         kind = "learned"
         method = method_name(config)
     steps, returns, success = read_eval(path / EVAL_FILE)
     summary = _read_json(path / SUMMARY_FILE) if (path / SUMMARY_FILE).is_file() else {}
+    configured = None
+    if kind == "learned" and feedback is not None:
+        # Grouped under the feedback spent, which is what the run learned from; the budget
+        # (the paper's amount a preset resolved down, feedback_requested, when there is one)
+        # goes into a note. Without a summary the run keeps its configured budget.
+        used = summary.get("feedback_used")
+        if isinstance(used, int | float) and not isinstance(used, bool):
+            feedback = int(used)
+        budget = int(pebble.get("feedback_requested") or pebble["feedback"])
+        configured = budget if budget != int(feedback) else None
     run = Run(
         path=path, name=str(path.relative_to(root)) if path != root else path.name, config=config, task=task,
         seed=int(config.get("seed", 0)), kind=kind, method=method,
         feedback=int(feedback) if feedback is not None else None, teacher=teacher, source_method=source_method,
         finished=(path / SUMMARY_FILE).is_file(), steps=steps, returns=returns, success=success,
         git_commit=meta.get("git_commit"), wall_time_s=summary.get("wall_time_s"), device=summary.get("device"),
+        configured_feedback=configured, source_path=source_path,
     )
     return run
 
@@ -291,6 +379,7 @@ def discover_runs(root: Path, include_unfinished: bool = False) -> tuple[list[Ru
             skipped[f"unfinished (no {SUMMARY_FILE}; --include-unfinished reports them)"].append(name)
             continue
         runs.append(run)
+    _reuse_feedback_of_sources(runs, root)
     runs, duplicates = _drop_duplicate_seeds(runs)
     for name, first in duplicates:
         skipped[f"same method, condition and seed as an earlier run ({first})"].append(name)
@@ -300,9 +389,45 @@ def discover_runs(root: Path, include_unfinished: bool = False) -> tuple[list[Ru
     unfinished = [r.name for r in runs if not r.finished]
     if unfinished:
         notes.append(f"included {len(unfinished)} unfinished run(s) (--include-unfinished): {', '.join(unfinished)}")
+    notes.extend(_feedback_notes(runs))
     _load_probes(runs, notes)
     notes.extend(_config_differences(runs))
     return runs, notes
+
+
+def _reuse_feedback_of_sources(runs: list[Run], root: Path) -> None:
+    """A reuse run whose source run is among ``runs`` takes the feedback its source is grouped
+    under, so that both stay in one condition when the source spent less than its budget."""
+    by_path: dict[str, Run] = {}
+    for run in runs:
+        if run.kind == "learned":
+            by_path[os.path.realpath(run.path)] = run
+    for run in runs:
+        if run.kind != "reuse" or run.source_path is None:
+            continue
+        candidates = [Path(run.source_path)]
+        if not candidates[0].is_absolute():
+            candidates.append(root / run.source_path)  # as the reuse config named it, relative
+        source = next((by_path[p] for p in map(os.path.realpath, candidates) if p in by_path), None)
+        if source is not None:
+            run.feedback, run.configured_feedback = source.feedback, source.configured_feedback
+
+
+def _feedback_notes(runs: list[Run]) -> list[str]:
+    """One note per (task, teacher, budget, spent) whose runs are grouped under what they spent."""
+    groups: dict[tuple, list[Run]] = defaultdict(list)
+    for run in runs:
+        if run.configured_feedback is not None:
+            groups[(run.task, run.teacher, run.configured_feedback, run.feedback)].append(run)
+    notes = []
+    for (task, teacher, configured, used), members in sorted(groups.items(), key=lambda kv: (task_key(kv[0][0]), *kv[0][1:])):
+        methods = _ordered((r.method for r in members), METHOD_ORDER)
+        notes.append(
+            f"feedback: {task}, {teacher} teacher: configured {format_feedback(configured)}, "
+            f"{format_feedback(used)} spent: grouped under {format_feedback(used)} "
+            f"({len(members)} run(s) of {', '.join(methods)})"
+        )
+    return notes
 
 
 def _drop_duplicate_seeds(runs: list[Run]) -> tuple[list[Run], list[tuple[str, str]]]:
@@ -320,7 +445,7 @@ def _drop_duplicate_seeds(runs: list[Run]) -> tuple[list[Run], list[tuple[str, s
 
 
 def _load_probes(runs: list[Run], notes: list[str]) -> None:
-    missing, short = [], []
+    missing, short, unstandardisable = [], [], []
     for run in runs:
         if run.kind != "learned":
             continue
@@ -337,10 +462,20 @@ def _load_probes(runs: list[Run], notes: list[str]) -> None:
             short.append(run.name)
             continue
         run.probe_variance = probe_variance(predictions)
+        try:
+            run.probe_standardised_variance = standardised_probe_variance(predictions)
+            run.probe_rank_correlation = probe_rank_correlation(predictions)
+        except ConfigError:
+            unstandardisable.append(run.name)
     if missing:
         notes.append(f"stability: {len(missing)} learned-reward run(s) without {PROBE_FILE} left out: {', '.join(missing)}")
     if short:
         notes.append(f"stability: {len(short)} run(s) with fewer than two reward updates in {PROBE_FILE} left out: {', '.join(short)}")
+    if unstandardisable:
+        notes.append(
+            f"stability: {len(unstandardisable)} run(s) with fewer than two probe transitions or an update whose predictions "
+            f"are constant over the probe: no standardised variance or rank correlation: {', '.join(unstandardisable)}"
+        )
 
 
 def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -364,7 +499,8 @@ def _config_differences(runs: list[Run]) -> list[str]:
         keys = set().union(*flats)
         compared = [
             key for key in keys
-            if key not in _FREE_FIELDS and not (kind != "learned" and key.startswith(_SAC_FREE_PREFIXES))
+            if key not in _FREE_FIELDS
+            and not (kind != "learned" and key.startswith(_SAC_FREE_PREFIXES) and key not in _SAC_READ_FIELDS)
         ]
         # A field that some configs lack was added by a later reedrl: listed apart when the
         # configs that have it agree, since the older runs used whatever that version did.
@@ -388,13 +524,19 @@ def _config_differences(runs: list[Run]) -> list[str]:
 @dataclass(frozen=True)
 class Cell:
     """Mean and s.d. over seeds (``values``, one per seed). ``summary`` cells (the Mean row)
-    show only their mean; a NaN mean is a cell that cannot be computed ("n/a")."""
+    show only their mean; a NaN mean is a cell that cannot be computed ("n/a").
+
+    ``interval`` cells (the aggregate tables) hold a point estimate in ``mean`` and its 95%
+    confidence interval in ``low``/``high`` (NaN: no interval, e.g. a single seed)."""
 
     mean: float
     sd: float
     n: int
     values: tuple[float, ...] = ()
     summary: bool = False
+    low: float = math.nan
+    high: float = math.nan
+    interval: bool = False
 
     @classmethod
     def of(cls, values: Sequence[float]) -> Cell:
@@ -403,8 +545,13 @@ class Cell:
         return cls(float(array.mean()), sd, int(array.size), tuple(float(v) for v in array))
 
     @classmethod
-    def unavailable(cls, n: int) -> Cell:
-        return cls(math.nan, math.nan, n)
+    def unavailable(cls, n: int, interval: bool = False) -> Cell:
+        return cls(math.nan, math.nan, n, interval=interval)
+
+    @classmethod
+    def estimate(cls, interval: Interval, n: int) -> Cell:
+        """An interval cell from a bootstrap estimate over ``n`` runs."""
+        return cls(interval.estimate, math.nan, n, low=interval.low, high=interval.high, interval=True)
 
     @property
     def available(self) -> bool:
@@ -414,6 +561,10 @@ class Cell:
         if not self.available:
             return "n/a"
         mean = format(self.mean, number_format)
+        if self.interval:
+            if math.isnan(self.low) or math.isnan(self.high):
+                return f"{mean} [n/a]"
+            return f"{mean} [{format(self.low, number_format)}, {format(self.high, number_format)}]"
         if self.summary:
             return mean
         sd = format(self.sd, number_format) if not math.isnan(self.sd) else "-"
@@ -495,6 +646,8 @@ class Table:
     fixed: dict[str, str] = field(default_factory=dict)
     number_format: str = ".2f"
     caption: str = ""
+    intervals: bool = False
+    """Cells are point estimates with confidence intervals (the CSV has estimate, ci_low, ci_high)."""
 
     def cell(self, row: tuple, column: str) -> Cell | None:
         return self.cells.get((row, column))
@@ -650,29 +803,145 @@ def teacher_table(scores: dict[tuple, Cell], teachers: list[str], exclude: Itera
     return table
 
 
+STABILITY_METRICS = (
+    ("variance (paper)", "probe_variance", False),
+    ("standardised variance", "probe_standardised_variance", False),
+    ("rank correlation", "probe_rank_correlation", True),
+)
+"""The stability table's rows per condition: (label, Run attribute, higher is more stable)."""
+
+
 def stability_table(runs: list[Run]) -> Table | None:
-    """Reward stability (paper App. H.1): mean (s.d.) over seeds of the per-run probe variance;
-    rows (task, feedback, teacher), method columns; lower is more stable (best in bold)."""
+    """Reward stability: mean (s.d.) over seeds of each per-run measure of
+    :data:`STABILITY_METRICS`; rows (task, feedback, teacher, metric), method columns; the most
+    stable of each row in bold (lowest variance, highest rank correlation)."""
     groups: dict[tuple, list[float]] = defaultdict(list)
     for run in runs:
-        if run.probe_variance is not None:
-            groups[(*run.condition, run.method)].append(run.probe_variance)
+        for label, attribute, _ in STABILITY_METRICS:
+            value = getattr(run, attribute)
+            if value is not None:
+                groups[(*run.condition, label, run.method)].append(value)
     if not groups:
         return None
     table = Table(
-        title="Reward stability", row_fields=("task", "feedback", "teacher"), column_field="method",
+        title="Reward stability", row_fields=("task", "feedback", "teacher", "metric"), column_field="method",
         number_format=".3g",
         caption=(
-            "Variance of each probe transition's predicted reward across reward updates, averaged over the probe "
-            "transitions; mean (s.d.) over seeds. Lower is more stable (lowest in bold)."
+            "Per run, over the reward updates (reward_probe.csv: each update's predictions on a fixed probe of "
+            "transitions): variance (paper), each probe transition's variance across updates averaged over the probe "
+            "(paper App. H.1; it grows with the reward's scale, which the preference loss leaves free); standardised "
+            "variance, the same after standardising each update's predictions over the probe (0 to 1); rank "
+            "correlation, the Spearman correlation of consecutive updates' predictions averaged over the pairs. "
+            "Mean (s.d.) over seeds; the most stable in bold (lowest variance, highest correlation)."
         ),
     )
-    table.rows = sorted({k[:3] for k in groups}, key=lambda r: (_row_key(r[:2]), _teacher_key(r[2])))
-    table.columns = _ordered((k[3] for k in groups), METHOD_ORDER)
+    order = [label for label, _, _ in STABILITY_METRICS]
+    table.rows = sorted({k[:4] for k in groups}, key=lambda r: (_row_key(r[:2]), _teacher_key(r[2]), order.index(r[3])))
+    table.columns = _ordered((k[4] for k in groups), METHOD_ORDER)
     for key, values in groups.items():
-        table.cells[(key[:3], key[3])] = Cell.of(values)
-    table.mark_best([[(row, c) for c in table.columns] for row in table.rows], highest=False)
+        table.cells[(key[:4], key[4])] = Cell.of(values)
+    for label, _, higher in STABILITY_METRICS:
+        table.mark_best([[(row, c) for c in table.columns] for row in table.rows if row[3] == label], highest=higher)
     return table
+
+
+BASELINE_METHOD = "PEBBLE"
+
+
+def baseline_methods(runs: list[Run]) -> dict[tuple, str]:
+    """Per condition, the method the probability of improvement compares with: the one named
+    PEBBLE, else the only labelled method whose config is plain PEBBLE (no auxiliary task, base
+    reward network on state, no bonus). A condition with none, or several, has no baseline."""
+    found: dict[tuple, set[str]] = defaultdict(set)
+    for run in runs:
+        if run.kind == "learned" and method_name({**run.config, "label": ""}) == BASELINE_METHOD:
+            found[run.condition].add(run.method)
+    out = {}
+    for condition, methods in found.items():
+        if BASELINE_METHOD in methods:
+            out[condition] = BASELINE_METHOD
+        elif len(methods) == 1:
+            out[condition] = next(iter(methods))
+    return out
+
+
+@dataclass
+class Aggregates:
+    """The rliable statistics of the per-run normalised returns, per condition and method."""
+
+    estimates: Table
+    """IQM and mean with 95% intervals: rows (task, feedback, teacher, statistic)."""
+    improvement: Table
+    """P(method > baseline) with 95% intervals: rows (task, feedback, teacher, baseline)."""
+    profiles: dict[tuple, dict[str, Profile]]
+    """Per condition, each method's performance profile."""
+    without_baseline: list[tuple] = field(default_factory=list)
+    """Conditions with no (or no single) PEBBLE run to compare with: no improvement row."""
+
+
+def aggregate_tables(scores: dict[tuple, Cell], runs: list[Run], exclude: Iterable[str] = ()) -> Aggregates | None:
+    """IQM and mean with stratified bootstrap intervals, performance profiles and the
+    probability of improvement over the condition's baseline (:func:`baseline_methods`), from
+    the per-seed normalised returns in ``scores`` (their ``values``). Methods in ``exclude``
+    (the reuse runs) are left out; so are cells without values (no reference)."""
+    exclude = set(exclude)
+    per_condition: dict[tuple, dict[str, np.ndarray]] = defaultdict(dict)
+    for (task, feedback, teacher, method), cell in scores.items():
+        if method not in exclude and cell.values:
+            per_condition[(task, feedback, teacher)][method] = np.asarray(cell.values, dtype=np.float64)
+    if not per_condition:
+        return None
+    conditions = sorted(per_condition, key=lambda c: (_row_key(c[:2]), _teacher_key(c[2])))
+    columns = _ordered((m for methods in per_condition.values() for m in methods), METHOD_ORDER)
+    reps, profile_reps = report_stats.BOOTSTRAP_REPS, report_stats.PROFILE_REPS
+    estimates = Table(
+        title="Aggregate normalised returns", row_fields=("task", "feedback", "teacher", "statistic"),
+        column_field="method", intervals=True,
+        caption=(
+            "Interquartile mean (IQM: the mean of the middle 50% of the runs) and mean of the per-run normalised "
+            f"returns (paper Eq. 6) with 95% stratified bootstrap confidence intervals ({reps} resamples of the seeds, "
+            "percentile method; rliable, Agarwal et al. 2021). [n/a]: a single seed."
+        ),
+    )
+    improvement = Table(
+        title="Probability of improvement", row_fields=("task", "feedback", "teacher", "baseline"),
+        column_field="method", intervals=True,
+        caption=(
+            "Probability that a run of the method has a higher normalised return than a run of the baseline (PEBBLE) "
+            f"of the same condition, with its 95% bootstrap confidence interval ({reps} resamples of each method's seeds; "
+            "rliable). 0.5: no difference by rank; an interval containing 0.5 cannot tell the two apart. n/a: the "
+            "baseline itself, or fewer than two seeds."
+        ),
+    )
+    estimates.columns = improvement.columns = columns
+    baselines = baseline_methods(runs)
+    profiles: dict[tuple, dict[str, Profile]] = {}
+    without_baseline: list[tuple] = []
+    for condition in conditions:
+        methods = per_condition[condition]
+        for statistic in ("IQM", "Mean"):
+            estimates.rows.append((*condition, statistic))
+        taus = report_stats.profile_taus(list(methods.values()))
+        profiles[condition] = {}
+        for method in _ordered(methods, METHOD_ORDER):
+            values = methods[method]
+            key = (*condition, method)
+            for statistic, interval in report_stats.interval_estimates(values, key, reps).items():
+                estimates.cells[((*condition, statistic), method)] = Cell.estimate(interval, values.size)
+            profiles[condition][method] = report_stats.performance_profile(values, taus, key, profile_reps)
+        baseline = baselines.get(condition)
+        if baseline is None or baseline not in methods:
+            without_baseline.append(condition)
+            continue
+        row = (*condition, baseline)
+        improvement.rows.append(row)
+        for method, values in methods.items():
+            if method == baseline or values.size < 2 or methods[baseline].size < 2:
+                improvement.cells[(row, method)] = Cell.unavailable(values.size, interval=True)
+                continue
+            interval = report_stats.probability_of_improvement(values, methods[baseline], (*condition, method, baseline), reps)
+            improvement.cells[(row, method)] = Cell.estimate(interval, values.size)
+    return Aggregates(estimates, improvement, profiles, without_baseline)
 
 
 def reuse_table(scores: dict[tuple, Cell], runs: list[Run]) -> Table | None:
@@ -725,6 +994,8 @@ class Report:
     by_teacher: Table | None
     stability: Table | None
     reuse: Table | None
+    aggregates: Aggregates | None = None
+    """The rliable statistics (None without normalised returns)."""
 
     def method_names(self) -> list[str]:
         """Every method but the reference, in the tables' column order (reuse methods last)."""
@@ -809,12 +1080,16 @@ def build_report(
     for task, curve in references.items():
         if curve.steps.size == 0:
             notes.append(f"the SAC reference runs of {task} have no evaluation step in common")
+    aggregates = aggregate_tables(scores, runs, reused)
+    for condition in aggregates.without_baseline if aggregates is not None else []:
+        notes.append(f"probability of improvement: no single {BASELINE_METHOD} method on {describe_condition(condition)} to compare with")
     return Report(
         root=Path(root), runs=runs, notes=notes, teacher=teacher, teachers=teachers, references=references,
         missing_references=missing, scores=scores, main=main_table(scores, teacher, reused, from_step),
         final=final_return_table(runs, teacher),
         by_teacher=teacher_table(scores, teachers, reused) if len(teachers) > 1 else None,
         stability=stability_table(runs), reuse=reuse_table(scores, runs),
+        aggregates=aggregates,
     )
 
 

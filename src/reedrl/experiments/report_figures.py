@@ -1,4 +1,5 @@
-"""The report's figures (matplotlib, Agg backend): learning curves, reward stability, reuse.
+"""The report's figures (matplotlib, Agg backend): learning curves, reward stability, reuse,
+the rliable statistics and performance profiles.
 
 Each ``plot_*`` function takes a :class:`reedrl.experiments.report.Report` and a path stem and
 writes ``STEM.png`` and ``STEM.pdf``; it returns the paths written. The numbers come from the
@@ -17,7 +18,7 @@ matplotlib.use("Agg")  # files only, never a display (servers, CI)
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend choice)
 import numpy as np  # noqa: E402
 
-from reedrl.experiments.report import Curve, Report, format_feedback  # noqa: E402
+from reedrl.experiments.report import STABILITY_METRICS, Cell, Curve, Report, format_feedback  # noqa: E402
 
 FORMATS = ("png", "pdf")
 PANEL_SIZE = (4.0, 3.0)  # inches per panel
@@ -47,7 +48,9 @@ def _save(fig: plt.Figure, stem: Path) -> list[Path]:
     paths = []
     for suffix in FORMATS:
         path = stem.with_suffix(f".{suffix}")
-        fig.savefig(path, bbox_inches="tight", dpi=120)
+        # no creation date in the PDF: a regenerated figure is the same file
+        metadata = {"CreationDate": None} if suffix == "pdf" else None
+        fig.savefig(path, bbox_inches="tight", dpi=120, metadata=metadata)
         paths.append(path)
     plt.close(fig)
     return paths
@@ -120,30 +123,112 @@ def plot_learning_curves(report: Report, stem: Path) -> list[Path]:
 
 
 def plot_stability(report: Report, stem: Path) -> list[Path]:
-    """Reward stability (paper App. H.1): per (task, feedback) panel, bars of each method's mean
-    probe variance (s.d. over seeds as error bars), grouped by teacher on the x axis."""
+    """Reward stability: one row of panels per measure (the paper's variance, the standardised
+    variance, the rank correlation of consecutive updates), one column per (task, feedback);
+    bars of each method's mean over seeds (s.d. as error bars), grouped by teacher."""
     table = report.stability
     assert table is not None
-    panels: dict[tuple, list[tuple]] = {}
+    metrics = [label for label, _, _ in STABILITY_METRICS if any(row[3] == label for row in table.rows)]
+    higher = {label: high for label, _, high in STABILITY_METRICS}
+    panels: dict[tuple, dict[str | None, None]] = {}
     for row in table.rows:
-        panels.setdefault(row[:2], []).append(row)
+        panels.setdefault(row[:2], {})[row[2]] = None  # the teachers of each panel, in order
     colours = _colours(report)
-    fig, axes = _grid(len(panels), 3)
+    columns = len(panels)
+    fig, axes = plt.subplots(len(metrics), columns, figsize=(PANEL_SIZE[0] * columns, PANEL_SIZE[1] * len(metrics)), squeeze=False)
     width = 0.8 / max(1, len(table.columns))
-    for ax, ((task, feedback), rows) in zip(axes.flat, panels.items(), strict=False):
-        x = np.arange(len(rows))
-        for j, method in enumerate(table.columns):
-            cells = [table.cell(row, method) for row in rows]
-            means = [c.mean if c is not None else np.nan for c in cells]
-            sds = [c.sd if c is not None and not math.isnan(c.sd) else 0.0 for c in cells]
-            ax.bar(x + (j - (len(table.columns) - 1) / 2) * width, means, width, yerr=sds, capsize=2,
-                   label=method, color=colours[method])
-        ax.set_xticks(x, [str(row[2]) for row in rows])
-        ax.set_title(f"{task}, feedback {format_feedback(feedback)}", fontsize=9)
-        ax.set_xlabel("teacher")
-        ax.set_ylabel("reward variance across updates")
-        ax.grid(alpha=0.3, axis="y")
-    fig.suptitle("Reward stability (lower is more stable)")
+    for i, metric in enumerate(metrics):
+        for j, ((task, feedback), teachers) in enumerate(panels.items()):
+            ax = axes[i, j]
+            rows = [(task, feedback, teacher, metric) for teacher in teachers]
+            x = np.arange(len(rows))
+            for k, method in enumerate(table.columns):
+                cells = [table.cell(row, method) for row in rows]
+                means = [c.mean if c is not None else np.nan for c in cells]
+                sds = [c.sd if c is not None and not math.isnan(c.sd) else 0.0 for c in cells]
+                ax.bar(x + (k - (len(table.columns) - 1) / 2) * width, means, width, yerr=sds, capsize=2,
+                       label=method, color=colours[method])
+            ax.set_xticks(x, [str(teacher) for teacher in teachers])
+            ax.set_title(f"{task}, feedback {format_feedback(feedback)}", fontsize=9)
+            ax.set_xlabel("teacher")
+            ax.set_ylabel(f"{metric} ({'higher' if higher[metric] else 'lower'} is stabler)", fontsize=8)
+            ax.grid(alpha=0.3, axis="y")
+    fig.suptitle("Reward stability across reward updates")
+    _legend(fig, axes)
+    return _save(fig, stem)
+
+
+def _condition_title(condition: tuple) -> str:
+    task, feedback, teacher = condition
+    return f"{task}, feedback {format_feedback(feedback)}, {teacher}"
+
+
+def _plot_intervals(ax: plt.Axes, cells: list[tuple[str, Cell | None]], colours: dict[str, tuple]) -> None:
+    """Horizontal intervals (rliable's interval-estimate plot): one line per method, top down."""
+    for y, (method, cell) in enumerate(reversed(cells)):
+        if cell is None or not cell.available:
+            continue
+        if not (math.isnan(cell.low) or math.isnan(cell.high)):
+            ax.plot([cell.low, cell.high], [y, y], color=colours[method], linewidth=6, alpha=0.5, solid_capstyle="butt")
+        ax.plot([cell.mean], [y], marker="|", markersize=14, color="black")
+    ax.set_yticks(range(len(cells)), [method for method, _ in reversed(cells)], fontsize=8)
+    ax.set_ylim(-0.7, len(cells) - 0.3)
+    ax.grid(alpha=0.3, axis="x")
+
+
+def plot_aggregates(report: Report, stem: Path) -> list[Path]:
+    """The rliable statistics: one row per condition, with the IQM and the mean of the
+    normalised return and the probability of improvement over PEBBLE, each method's point
+    estimate (black tick) and 95% bootstrap interval (bar)."""
+    aggregates = report.aggregates
+    assert aggregates is not None
+    estimates, improvement = aggregates.estimates, aggregates.improvement
+    conditions = list(aggregates.profiles)
+    colours = _colours(report)
+    height = 0.8 + 0.35 * len(estimates.columns)  # inches per condition: a line per method
+    fig, axes = plt.subplots(len(conditions), 3, figsize=(PANEL_SIZE[0] * 3, height * len(conditions)), squeeze=False)
+    for i, condition in enumerate(conditions):
+        methods = list(aggregates.profiles[condition])
+        for j, statistic in enumerate(("IQM", "Mean")):
+            ax = axes[i, j]
+            _plot_intervals(ax, [(m, estimates.cell((*condition, statistic), m)) for m in methods], colours)
+            ax.set_title(f"{statistic}: {_condition_title(condition)}", fontsize=8)
+            ax.set_xlabel("normalised return (Eq. 6)")
+        ax = axes[i, 2]
+        row = next((r for r in improvement.rows if r[:3] == condition), None)
+        if row is None:
+            ax.text(0.5, 0.5, "no PEBBLE runs to compare with", ha="center", va="center", fontsize=8)
+            ax.set_axis_off()
+            continue
+        others = [m for m in methods if m != row[3]]
+        _plot_intervals(ax, [(m, improvement.cell(row, m)) for m in others], colours)
+        ax.axvline(0.5, color="grey", linestyle="--", linewidth=1)
+        ax.set_xlim(0, 1)
+        ax.set_title(f"P(method > {row[3]})", fontsize=8)
+        ax.set_xlabel("probability of improvement")
+    fig.suptitle("Aggregate statistics with 95% stratified bootstrap intervals (rliable)")
+    fig.tight_layout()
+    return _save(fig, stem)
+
+
+def plot_profiles(report: Report, stem: Path) -> list[Path]:
+    """Performance profiles: per condition, each method's fraction of runs with a normalised
+    return above tau (steps), with its 95% bootstrap band."""
+    aggregates = report.aggregates
+    assert aggregates is not None
+    colours = _colours(report)
+    fig, axes = _grid(len(aggregates.profiles), 3)
+    for ax, (condition, profiles) in zip(axes.flat, aggregates.profiles.items(), strict=False):
+        for method, profile in profiles.items():
+            ax.step(profile.taus, profile.fraction, where="post", label=method, color=colours[method])
+            if not np.all(np.isnan(profile.low)):
+                ax.fill_between(profile.taus, profile.low, profile.high, step="post", alpha=0.15, color=colours[method], linewidth=0)
+        ax.set_title(_condition_title(condition), fontsize=9)
+        ax.set_xlabel("normalised return tau (Eq. 6)")
+        ax.set_ylabel("fraction of runs above tau")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Performance profiles")
     _legend(fig, axes)
     return _save(fig, stem)
 

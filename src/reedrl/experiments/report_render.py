@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from reedrl.experiments.report import (
+    Aggregates,
     Report,
     Table,
     format_feedback,
@@ -24,16 +25,17 @@ def _row_labels(row: tuple) -> list[str]:
 
 
 def _display_rows(table: Table) -> list[list[str]]:
-    """Row labels with a repeated leading value blanked (the paper's multirow look)."""
+    """Row labels with the leading values a row shares with the one above blanked (the paper's
+    multirow look); the last label is always shown."""
     shown, previous = [], None
     for row in table.rows:
         labels = _row_labels(row)
-        if previous is not None and labels[0] == previous[0] and len(labels) > 1:
-            out = [""] + labels[1:]
-            if len(labels) > 2 and labels[1] == previous[1]:
-                out[1] = ""
-        else:
-            out = labels
+        out = list(labels)
+        if previous is not None:
+            for i in range(len(labels) - 1):
+                if labels[i] != previous[i]:
+                    break
+                out[i] = ""
         previous = labels
         shown.append(out)
     return shown
@@ -92,9 +94,15 @@ def to_latex(table: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _number(value: float) -> str:
+    return "" if math.isnan(value) else repr(value)
+
+
 def write_csv(table: Table, path: Path) -> None:
-    """One line per cell: the row fields, the fixed fields, the column, mean, sd, n, bold."""
-    fields = [*table.row_fields, *table.fixed, table.column_field, "mean", "sd", "n", "bold"]
+    """One line per cell: the row fields, the fixed fields, the column, then mean, sd, n, bold,
+    or for an interval table (``table.intervals``) estimate, ci_low, ci_high, n."""
+    values = ["estimate", "ci_low", "ci_high", "n"] if table.intervals else ["mean", "sd", "n", "bold"]
+    fields = [*table.row_fields, *table.fixed, table.column_field, *values]
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(fields)
@@ -103,11 +111,24 @@ def write_csv(table: Table, path: Path) -> None:
                 cell = table.cell(row, column)
                 if cell is None:
                     continue
-                writer.writerow([
-                    *("" if v is None else v for v in row), *table.fixed.values(), column,
-                    "" if not cell.available else repr(cell.mean), "" if math.isnan(cell.sd) else repr(cell.sd),
-                    cell.n, int((row, column) in table.bold),
-                ])
+                labels = [*("" if v is None else v for v in row), *table.fixed.values(), column]
+                if table.intervals:
+                    writer.writerow([*labels, _number(cell.mean), _number(cell.low), _number(cell.high), cell.n])
+                    continue
+                writer.writerow([*labels, _number(cell.mean), _number(cell.sd), cell.n, int((row, column) in table.bold)])
+
+
+def write_profiles_csv(aggregates: Aggregates, path: Path) -> None:
+    """The performance profiles, one line per (condition, method, tau): the fraction of runs
+    above tau and its 95% band (empty without one: a single seed)."""
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["task", "feedback", "teacher", "method", "tau", "fraction", "ci_low", "ci_high"])
+        for (task, feedback, teacher), methods in aggregates.profiles.items():
+            for method, profile in methods.items():
+                for i, tau in enumerate(profile.taus):
+                    writer.writerow([task, "" if feedback is None else feedback, teacher or "", method, repr(float(tau)),
+                                     repr(float(profile.fraction[i])), _number(float(profile.low[i])), _number(float(profile.high[i]))])
 
 
 def _write_table(table: Table, out: Path, stem: str) -> list[Path]:
@@ -148,6 +169,8 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
     if report.by_teacher is not None:
         lines += ["## Normalised returns per teacher", "", report.by_teacher.caption, "", to_markdown(report.by_teacher),
                   "Seeds per cell:", "", to_markdown(report.by_teacher, counts=True)]
+    if report.aggregates is not None:
+        lines += aggregate_lines(report.aggregates, figures)
     for title, key in (("Learning curves", "learning_curves"), ("Reward stability", "stability"), ("Reward reuse", "reuse")):
         table = {"stability": report.stability, "reuse": report.reuse}.get(key)
         if key != "learning_curves" and table is None:
@@ -167,6 +190,28 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
     lines += ["## Notes", ""]
     lines += [f"- {note}" for note in report.notes] or ["- none"]
     return "\n".join(lines) + "\n"
+
+
+def aggregate_lines(aggregates: Aggregates, figures: dict[str, list[Path]]) -> list[str]:
+    """``report.md``'s section of the rliable statistics: both tables, the profiles' figure."""
+    lines = ["## Aggregate statistics (rliable)", "", aggregates.estimates.caption, "", to_markdown(aggregates.estimates),
+             "Seeds per cell:", "", to_markdown(aggregates.estimates, counts=True)]
+    for path in figures.get("aggregates", []):
+        if path.suffix == ".png":
+            lines += [f"![Aggregate statistics]({path.name})", ""]
+    if aggregates.improvement.rows:
+        lines += ["### Probability of improvement over PEBBLE", "", aggregates.improvement.caption, "",
+                  to_markdown(aggregates.improvement)]
+    lines += ["### Performance profiles", "",
+              "Per condition, the fraction of runs whose normalised return is above tau, with 95% stratified bootstrap bands "
+              "(rliable's score distributions); a curve lying above another throughout is better at every threshold.", ""]
+    for path in figures.get("performance_profiles", []):
+        if path.suffix == ".png":
+            lines += [f"![Performance profiles]({path.name})", ""]
+    files = figures.get("aggregates", []) + figures.get("performance_profiles", [])
+    if files:
+        lines += ["Files: " + ", ".join(f"[{p.name}]({p.name})" for p in files), ""]
+    return lines
 
 
 def provenance_lines(report: Report) -> list[str]:
@@ -203,6 +248,16 @@ def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
         figure_paths["stability"] = [out / "stability.csv"]
     if report.reuse is not None:
         written += _write_table(report.reuse, out, "reuse")
+    aggregates = report.aggregates
+    if aggregates is not None:
+        tables = _write_table(aggregates.estimates, out, "aggregates")
+        if aggregates.improvement.rows:
+            tables += _write_table(aggregates.improvement, out, "probability_of_improvement")
+        written += tables
+        figure_paths["aggregates"] = tables
+        write_profiles_csv(aggregates, out / "performance_profiles.csv")
+        written.append(out / "performance_profiles.csv")
+        figure_paths["performance_profiles"] = [out / "performance_profiles.csv"]
     if figures:
         from reedrl.experiments import report_figures
 
@@ -211,7 +266,13 @@ def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
             figure_paths["stability"] = report_figures.plot_stability(report, out / "stability") + figure_paths["stability"]
         if report.reuse is not None:
             figure_paths["reuse"] = report_figures.plot_reuse(report, out / "reuse")
-        written += [p for key in ("learning_curves", "stability", "reuse") for p in figure_paths.get(key, []) if p.suffix != ".csv"]
+        if aggregates is not None:
+            figure_paths["aggregates"] = report_figures.plot_aggregates(report, out / "aggregates") + figure_paths["aggregates"]
+            figure_paths["performance_profiles"] = (
+                report_figures.plot_profiles(report, out / "performance_profiles") + figure_paths["performance_profiles"]
+            )
+        written += [p for key in ("learning_curves", "stability", "reuse", "aggregates", "performance_profiles")
+                    for p in figure_paths.get(key, []) if p.suffix in (".png", ".pdf")]
     (out / "report.md").write_text(render_markdown(report, figure_paths))
     written.append(out / "report.md")
     return written
