@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Writes the cpu-mini report into benchmarks/results/cpu-mini/ (tables, curves, stability) with
+# Writes the cpu-mini report into benchmarks/results/cpu-mini/ (tables, curves, stability, rliable
+# aggregates and performance profiles) with
 # COMMAND.md: the commands, the commits of the runs, the machine and the compute time.
 #
 # The report is built from benchmarks/results/cpu-mini/runs/, the committed logs of the finished
