@@ -481,10 +481,13 @@ def test_probability_of_improvement_of_a_clearly_better_and_an_identical_method(
     assert report_stats.probability_of_improvement(x, y, ("x",)).estimate == pytest.approx((1 + 1.5 + 2) / 6)
     from rliable import metrics
 
-    xs = report_stats.stratified_resample(x[:, None], 20, np.random.default_rng(1))
-    ys = report_stats.stratified_resample(y[:, None], 20, np.random.default_rng(2))
-    assert report_stats._improvement_of_samples(xs, ys) == pytest.approx(
-        [metrics.probability_of_improvement(a, b) for a, b in zip(xs, ys, strict=True)])
+    # each replicate is rliable's P(X > Y) of the resample its counts stand for
+    counts_x = report_stats.stratified_counts(3, 1, 20, np.random.default_rng(1))
+    counts_y = report_stats.stratified_counts(2, 1, 20, np.random.default_rng(2))
+    assert counts_x.shape == (20, 3, 1) and np.all(counts_x.sum(axis=1) == 3)
+    resampled = [(np.repeat(x, cx[:, 0])[:, None], np.repeat(y, cy[:, 0])[:, None]) for cx, cy in zip(counts_x, counts_y, strict=True)]
+    assert report_stats._improvement_of_counts(x[:, None], y[:, None], counts_x, counts_y) == pytest.approx(
+        [metrics.probability_of_improvement(a, b) for a, b in resampled])
     with pytest.raises(ConfigError, match="two runs"):
         report_stats.probability_of_improvement([1.0], y, ("x",))
 

@@ -89,6 +89,17 @@ def stratified_resample(scores: np.ndarray, reps: int, rng: np.random.Generator)
     return scores[index, np.arange(tasks)]
 
 
+def stratified_counts(runs: int, tasks: int, reps: int, rng: np.random.Generator) -> np.ndarray:
+    """The same resampling as counts: how often each run is drawn in each of ``reps``
+    stratified resamples, ``(reps, runs, tasks)`` (each (rep, task) sums to ``runs``). A
+    statistic linear in the resample's indicator values (a profile, P(X > Y)) is then a
+    product with these counts instead of a pass over every drawn copy."""
+    index = rng.integers(0, runs, size=(reps, runs, tasks))
+    cell = (np.arange(reps)[:, None] * tasks + np.arange(tasks)[None, :]) * runs  # (reps, tasks)
+    counts = np.bincount((index + cell[:, None, :]).ravel(), minlength=reps * tasks * runs)
+    return counts.reshape(reps, tasks, runs).transpose(0, 2, 1)
+
+
 def _percentile_interval(replicates: np.ndarray, confidence: float) -> tuple[np.ndarray, np.ndarray]:
     alpha = 100.0 * (1.0 - confidence) / 2.0  # arch's "percentile" method, which rliable uses
     low, high = np.percentile(replicates, [alpha, 100.0 - alpha], axis=0)
@@ -140,12 +151,16 @@ def interval_estimates(
     return out
 
 
-def _improvement_of_samples(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """P(X > Y) per replicate from ``x (reps, nx, tasks)`` and ``y (reps, ny, tasks)``: the
-    fraction of (x run, y run) pairs with x ahead, a tie counting 1/2, averaged over tasks."""
-    ahead = (x[:, :, None, :] > y[:, None, :, :]).mean(axis=(1, 2))
-    ties = (x[:, :, None, :] == y[:, None, :, :]).mean(axis=(1, 2))
-    return (ahead + 0.5 * ties).mean(axis=1)
+def _improvement_of_counts(x: np.ndarray, y: np.ndarray, counts_x: np.ndarray, counts_y: np.ndarray) -> np.ndarray:
+    """P(X > Y) per replicate of scores ``x (nx, tasks)`` and ``y (ny, tasks)`` resampled as
+    ``counts_x (reps, nx, tasks)`` and ``counts_y (reps, ny, tasks)``: the fraction of
+    (x run, y run) pairs with x ahead, a tie counting 1/2, averaged over tasks."""
+    per_task = []
+    for task in range(x.shape[1]):
+        wins = (x[:, None, task] > y[None, :, task]) + 0.5 * (x[:, None, task] == y[None, :, task])
+        pairs = ((counts_x[:, :, task] @ wins) * counts_y[:, :, task]).sum(axis=1)  # sum_ij cx_i wins_ij cy_j
+        per_task.append(pairs / (x.shape[0] * y.shape[0]))
+    return np.mean(per_task, axis=0)
 
 
 def probability_of_improvement(
@@ -171,7 +186,8 @@ def probability_of_improvement(
 
     estimate = float(metrics.probability_of_improvement(x, y))
     rng = bootstrap_rng(*key)
-    replicates = _improvement_of_samples(stratified_resample(x, reps, rng), stratified_resample(y, reps, rng))
+    counts_x, counts_y = stratified_counts(*x.shape, reps, rng), stratified_counts(*y.shape, reps, rng)
+    replicates = _improvement_of_counts(x, y, counts_x, counts_y)
     low, high = _percentile_interval(replicates, confidence)
     return Interval(estimate, float(low), float(high))
 
@@ -195,8 +211,9 @@ def performance_profile(
     if matrix.shape[0] < 2:
         nan = np.full(taus.shape, math.nan)
         return Profile(taus, fraction, nan, nan.copy())
-    samples = stratified_resample(matrix, reps, bootstrap_rng(*key)).reshape(reps, -1)
-    replicates = (samples[:, None, :] > taus[None, :, None]).mean(axis=2)
+    counts = stratified_counts(*matrix.shape, reps, bootstrap_rng(*key))
+    above = matrix[:, :, None] > taus[None, None, :]  # (runs, tasks, taus)
+    replicates = np.einsum("rnm,nmt->rt", counts, above) / matrix.size
     low, high = _percentile_interval(replicates, confidence)
     return Profile(taus, fraction, low, high)
 
