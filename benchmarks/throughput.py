@@ -204,14 +204,18 @@ def main() -> None:
     min_time = 1.0 if args.quick else 3.0
     rng = np.random.default_rng(0)
     peaks = [matmul_peak(device, min_time)]
-    print(f"fp32 matmul peak: {peaks[0]:.1f} GFLOP/s on {device}")
+    # Every figure is printed (and stored) with the machine it was measured on: this machine
+    # kind comes as AVX2 (~80 GFLOP/s) and AVX-512 (~330) CPUs, so figures of different kinds
+    # must never be compared as if alike.
+    cpu = machine()["cpu"] if device.type == "cpu" else torch.cuda.get_device_name(device)
+    print(f"fp32 matmul peak: {peaks[0]:.1f} GFLOP/s on {device} ({cpu})")
     figures: dict[str, dict] = {}
 
     def record(name: str, seconds: float, flops: float, **extra: object) -> None:
         figures[name] = {"seconds": seconds, "per_s": 1.0 / seconds, "gflop": flops / 1e9, **extra,
-                         "date": time.strftime("%Y-%m-%d %H:%M:%S")}
-        rate = f"{flops / 1e9:8.2f} GFLOP  {flops / 1e9 / seconds:7.1f} GFLOP/s (peak so far {max(peaks):.0f})" if flops else ""
-        print(f"{name:28s} {seconds * 1e3:10.2f} ms  {1 / seconds:9.2f}/s  {rate}")
+                         "cpu": cpu, "peak_gflops_at_measurement": peaks[-1], "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+        rate = f"{flops / 1e9:8.2f} GFLOP  {flops / 1e9 / seconds:7.1f} GFLOP/s" if flops else ""
+        print(f"{name:28s} {seconds * 1e3:10.2f} ms  {1 / seconds:9.2f}/s  {rate}  [{cpu}, peak {peaks[-1]:.0f} GFLOP/s]")
 
     def section(name: str) -> bool:
         """Whether to measure ``name``; if so the peak is measured again first."""
@@ -336,7 +340,7 @@ def main() -> None:
                          f"{figure['non_matmul_share_pct']:4.1f}% of the time outside them]")
             ref = BPREF_REFERENCE.get(name)
             print(f"{name:28s} {figure['seconds'] * 1e3:10.2f} ms  {figure['roofline_pct']:5.1f}% roofline{split}"
-                  + (f"  (B-Pref: {ref})" if ref else ""))
+                  + (f"  (B-Pref on another machine, 82 GFLOP/s peak, not a ratio: {ref})" if ref else "") + f"  [{cpu}, peak {peak:.0f} GFLOP/s]")
     write_results(Path(args.out), figures, args, device, peaks)
 
 

@@ -24,9 +24,15 @@ grid:
     feedback: [500, 50]
     teacher: [oracle]
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
-  - task: [button-press, sweep-into]                        # Table 1, MetaWorld rows
+  # Table 1, MetaWorld rows. The paper's amounts 10k and 2.5k cannot be spent on its own schedule
+  # (T3: 500k steps, 1M sweep-into; T4: K = 5k, M = 50 and 12; first session at 10k): what these
+  # runs really hold is button-press 4,900 and 1,176 queries (98 sessions), sweep-into 9,900 and
+  # 2,376 (198 sessions). Each run resolves its budget to that with a warning
+  # (pebble.feedback_requested keeps the paper's), and reports group and label it by the
+  # feedback it used.
+  - task: [button-press, sweep-into]
     method: [sac, pebble, reed-distillation, reed-contrastive, rune]
-    feedback: [10000, 2500]
+    feedback: [10000, 2500]                                 # spent: 4900/1176 (button-press), 9900/2376 (sweep-into)
     teacher: [oracle]
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
   - task: [quadruped-walk]                                  # Fig. 4, labeller comparison

@@ -259,8 +259,11 @@ class SACAgent:
 
     # ---------------------------------------------------------------- learning
     def update(self, batch: TransitionBatch, step: int, *, return_metrics: bool = True) -> dict[str, float]:
-        """One SAC update on ``batch`` at global update ``step``; returns ``train/*`` metrics
-        (one host sync) or ``{}`` when ``return_metrics`` is False."""
+        """One SAC update on ``batch``; returns ``train/*`` metrics (one host sync) or ``{}``
+        when ``return_metrics`` is False. ``step`` drives the schedules only: the actor updates
+        when ``step % actor_update_every == 0``, the target when ``step %
+        critic_target_update_every == 0`` (the loop passes the environment step, and the reset
+        updates' own index, as B-Pref does)."""
         self._check_batch(batch)
         c = self.config
         alpha = self.log_alpha.detach().exp()

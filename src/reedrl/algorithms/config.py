@@ -78,3 +78,41 @@ class PebbleConfig:
     def num_sessions(self) -> int:
         """Sessions needed to spend the whole budget (the last one may be partial)."""
         return -(-self.feedback // self.queries_per_session)
+
+
+VECTOR_ENVS = ("sync", "async")
+
+
+@dataclass(frozen=True)
+class PrefPPOConfig:
+    """Vector envs and the unsupervised phase of ``algo=ppo`` and ``algo=prefppo``
+    (BASELINES.md section 3). The query schedule (budget, M, K, segments, teacher, sampler) is
+    ``pebble.*``, shared with PEBBLE; ``ppo.*`` is the agent. ``algo=ppo`` reads ``num_envs``,
+    ``normalize_obs``, ``clip_obs`` and ``vector_env`` only."""
+
+    num_envs: int = 32
+    """Environments stepped together (Paper T3 PPO "envs per worker": 32 walker; the presets set
+    16 cheetah and quadruped, 8 MetaWorld)."""
+    unsup_steps: int = 32_000
+    """Environment steps (summed over envs) of the state-entropy phase (B-Pref ``unsuper_step``)."""
+    relabel_rollout: bool = False
+    """Relabel a rollout with the newest r_hat before GAE when a session ran after it was
+    collected (ours; B-Pref keeps the r_hat of collection and never relabels)."""
+    normalize_obs: bool = True
+    """Running mean/std normalisation of the policy's observations (B-Pref ``VecNormalize``,
+    ``norm_reward=False``); the reward model and the stored segments keep raw observations."""
+    clip_obs: float = 10.0
+    """Normalised observations are clipped to +-clip_obs (SB3 ``VecNormalize`` default)."""
+    vector_env: str = "sync"
+    """``sync`` (one process; measured faster on 2 cores: 1,414 against 1,127 walker steps/s
+    at 32 envs) or ``async`` (a process per env)."""
+
+    def __post_init__(self) -> None:
+        for name in ("num_envs", "unsup_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < (1 if name == "num_envs" else 0):
+                raise ConfigError(f"prefppo.{name} must be an integer >= {1 if name == 'num_envs' else 0}, got {value!r}")
+        if not self.clip_obs > 0:
+            raise ConfigError(f"prefppo.clip_obs must be > 0, got {self.clip_obs}")
+        if self.vector_env not in VECTOR_ENVS:
+            raise ConfigError(f"prefppo.vector_env {self.vector_env!r}; valid choices: {', '.join(VECTOR_ENVS)}")

@@ -34,13 +34,12 @@ import numpy as np
 import torch
 
 from reedrl.agents import SACAgent, StateEntropyReward
-from reedrl.algorithms.hooks import LoopHook, RewardTrainer, SessionContext
+from reedrl.algorithms.hooks import LoopHook, RewardTrainer
+from reedrl.algorithms.session import FeedbackSession
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
-from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.data.transitions import TransitionBatch
 from reedrl.experiments.config import RunConfig
-from reedrl.queries import make_sampler
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
 from reedrl.rewards.rune import RuneBonus
@@ -111,7 +110,14 @@ class PebbleLoop:
         self.parts, self.state, self.emit = parts, state, callback
         self.update_metrics_every = update_metrics_every
         self.config = parts.config
-        self._uniform = make_sampler("uniform")
+        self.session: FeedbackSession | None = None
+        if parts.learns_reward:
+            assert parts.reward_model is not None and parts.reward_trainer is not None and parts.teacher is not None
+            assert parts.sampler is not None and parts.preferences is not None
+            self.session = FeedbackSession(
+                parts.config.pebble, parts.reward_model, parts.reward_trainer, parts.teacher, parts.sampler,
+                parts.preferences, parts.hooks, parts.rngs, parts.config.reward.batch_size,
+            )
         self._device_states: torch.Tensor | None = None
         self._device_states_len = 0
 
@@ -149,11 +155,7 @@ class PebbleLoop:
                     for index in range(pebble.reset_updates):
                         p.agent.update(self._sample_batch(), index, return_metrics=False)
                     reset_now = True
-                elif (
-                    s.step > pebble.first_session_step
-                    and s.feedback_used < pebble.feedback
-                    and (s.step - pebble.first_session_step) % pebble.session_every == 0
-                ):
+                elif self.session is not None and self.session.due(s, s.step):
                     self._feedback_session(first=False)
 
             # ---------------------------------------------------- act
@@ -241,48 +243,16 @@ class PebbleLoop:
             self._device_states_len = size
         return self._device_states[:size]
 
-    def _context(self) -> SessionContext:
-        p = self.parts
-        assert p.reward_model is not None and p.preferences is not None
-        return SessionContext(self.state.step, self.state.sessions, p.buffer, p.reward_model, p.preferences, p.rngs["hooks"])
-
     def _feedback_session(self, first: bool) -> None:
-        """Select M queries, label them (reusing stored labels), train r_hat, relabel the buffer."""
+        """The shared feedback session (:class:`FeedbackSession`), then the relabel of the
+        whole buffer with the new reward (and RUNE's bonus)."""
         p, s, pebble = self.parts, self.state, self.config.pebble
-        assert p.reward_model is not None and p.reward_trainer is not None
-        assert p.teacher is not None and p.preferences is not None and p.sampler is not None
-        metrics: dict[str, float] = {}
+        assert self.session is not None and p.reward_model is not None
         started = time.perf_counter()
-        for hook in p.hooks:
-            metrics.update(hook.before_reward_update(self._context()))
-        selecting = time.perf_counter()
-
-        returns = p.buffer.recent_episode_returns(pebble.reference_episodes)
-        if len(returns):
-            p.teacher.update_reference(mean_episode_return=float(returns.mean()))
-
-        num_queries = min(pebble.queries_per_session, pebble.feedback - s.feedback_used)
-        sampler = self._uniform if first else p.sampler
-        candidates = self._draw_candidates(num_queries * sampler.candidate_multiplier)
-        index = sampler.select(
-            candidates, num_queries, p.rngs["sampler"], p.reward_model.preference_probabilities, self._labelled_pairs()
-        )
-        queries = candidates.subset(index)
-        labels = self._label(queries)
-        training = time.perf_counter()
-
-        s.feedback_used += num_queries
-        s.feedback_labelled += int(np.count_nonzero(~np.isnan(labels)))
-        frames = p.reward_model.observes_frames  # train and relabel on frames, not states
-        if p.preferences.num_labelled > 0:
-            arrays = p.preferences.training_arrays(frames=frames)
-            metrics.update(p.reward_trainer.train(*arrays, batch_size=self.config.reward.batch_size or num_queries))
-            s.reward_accuracy = float(metrics.get("reward/accuracy", math.nan))
-        for hook in p.hooks:
-            metrics.update(hook.after_reward_update(self._context()))
-
+        metrics = self.session.run(s, p.buffer, first)
         relabelling = time.perf_counter()
-        relabel = next((fn for h in p.hooks if (fn := h.relabel_fn(self._context())) is not None), None)
+        frames = p.reward_model.observes_frames  # relabel on frames, not states
+        relabel = self.session.relabel_fn(s, p.buffer)
         if p.bonus is not None:
             bonus, model = p.bonus, p.reward_model
             if relabel is not None:
@@ -295,64 +265,9 @@ class PebbleLoop:
             p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk, frames=frames)
         s.sessions += 1
         done = time.perf_counter()
-        metrics.update(
-            {
-                # where a session's time goes (hooks = REED's SPR epochs; labelling includes the teacher)
-                "time/session_s": done - started,
-                "time/hooks_before_s": selecting - started,
-                "time/select_and_label_s": training - selecting,
-                "time/reward_train_s": relabelling - training,
-                "time/relabel_s": done - relabelling,
-                "feedback/used": s.feedback_used,
-                "feedback/labelled": s.feedback_labelled,
-                "feedback/session_skipped": float(np.isnan(labels).sum()),
-            }
-        )
+        metrics["time/relabel_s"] = done - relabelling
+        metrics["time/session_s"] = done - started
         self.emit("session", s, metrics)
-
-    def _draw_candidates(self, count: int) -> SegmentPairs:
-        p, pebble = self.parts, self.config.pebble
-        segments = p.buffer.sample_segments(2 * count, pebble.segment_length, p.rngs["segments"], pebble.recent_episodes)
-        return SegmentPairs(segments.subset(np.arange(count)), segments.subset(np.arange(count, 2 * count)))
-
-    def _labelled_pairs(self) -> SegmentPairs | None:
-        """Already-labelled queries as pairs (k-center samplers measure distances to them)."""
-        p = self.parts
-        assert p.preferences is not None
-        if p.preferences.num_labelled == 0:
-            return None
-        obs_1, act_1, obs_2, act_2, _ = p.preferences.training_arrays()
-
-        def segments(obs: np.ndarray, act: np.ndarray) -> Segments:
-            n, length = obs.shape[:2]
-            return Segments(obs, act, np.zeros((n, length), np.float32), np.zeros(n, np.int64))
-
-        return SegmentPairs(segments(obs_1, act_1), segments(obs_2, act_2))
-
-    def _label(self, queries: SegmentPairs) -> np.ndarray:
-        """Labels for ``queries``: stored ones (from before a crash) first, the teacher for the rest.
-
-        A synthetic teacher is asked for the whole session even when some labels are stored, so
-        its random stream advances as in the uninterrupted run; a costly (human) teacher is only
-        asked for the missing ones.
-        """
-        p, s = self.parts, self.state
-        assert p.teacher is not None and p.preferences is not None
-        stored = p.preferences.session_labels(s.sessions)
-        num_stored = min(len(stored), len(queries))
-        if num_stored == len(queries) and p.teacher.costly:
-            return stored[: len(queries)].copy()
-        if p.teacher.costly:
-            missing = queries.subset(np.arange(num_stored, len(queries)))
-            fresh = p.teacher.label(missing.first.true_rewards, missing.second.true_rewards)
-            labels = np.concatenate([stored[:num_stored], fresh])
-        else:
-            labels = p.teacher.label(queries.first.true_rewards, queries.second.true_rewards)
-            labels[:num_stored] = stored[:num_stored]
-        if num_stored < len(queries):
-            new = queries.subset(np.arange(num_stored, len(queries)))
-            p.preferences.append(new, labels[num_stored:], step=s.step, session=s.sessions, teacher=p.teacher.name)
-        return labels
 
     def _maybe_evaluate(self, final: bool = False) -> None:
         s, cfg = self.state, self.config

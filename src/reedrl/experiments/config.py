@@ -12,16 +12,20 @@ from typing import Any
 import yaml
 
 from reedrl.agents import SACConfig
+from reedrl.agents.ppo import PPOConfig
 from reedrl.agents.state_entropy import StateEntropyConfig
-from reedrl.algorithms.config import PebbleConfig
+from reedrl.algorithms.config import PebbleConfig, PrefPPOConfig
 from reedrl.envs.pixels import PixelConfig
 from reedrl.errors import ConfigError
 from reedrl.reed.config import REEDConfig
 from reedrl.rewards import RewardModelConfig
 from reedrl.rewards.rune import RuneConfig
 
-ALGORITHMS = ("sac", "pebble")
-"""``sac``: SAC on the ground-truth reward (the normalised-return reference); ``pebble``: PEBBLE."""
+ALGORITHMS = ("sac", "pebble", "ppo", "prefppo")
+"""``sac``: SAC on the ground-truth reward (the normalised-return reference); ``pebble``: PEBBLE;
+``ppo``: PPO on the ground truth (PrefPPO's reference); ``prefppo``: PrefPPO."""
+PREFERENCE_ALGORITHMS = ("pebble", "prefppo")
+"""The algorithms that learn their reward from preferences."""
 AUXILIARY_TASKS = (
     "none",
     "reed-distillation",
@@ -44,7 +48,7 @@ class RunConfig:
     task: str
     """Canonical task name, e.g. ``dmc/walker-walk`` or ``metaworld/button-press-v3``."""
     algo: str = "pebble"
-    """``sac`` (ground-truth reward) or ``pebble`` (preference-learned reward)."""
+    """``sac`` / ``ppo`` (ground-truth reward) or ``pebble`` / ``prefppo`` (preference-learned reward)."""
     seed: int = 0
     """The run seed; every component's random stream is derived from it."""
     steps: int = 500_000
@@ -66,6 +70,11 @@ class RunConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     reward: RewardModelConfig = field(default_factory=RewardModelConfig)
     pebble: PebbleConfig = field(default_factory=PebbleConfig)
+    """The preference schedule (budget, M, K, segments, teacher, sampler), PEBBLE's and
+    PrefPPO's; the seed/unsupervised/reset fields are PEBBLE's."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """The PPO agent of ``algo=ppo|prefppo`` (the presets set Paper T3's PPO column)."""
+    prefppo: PrefPPOConfig = field(default_factory=PrefPPOConfig)
     aux: str = "none"
     """Auxiliary task of the reward model: none, reed-distillation, reed-contrastive,
     image-aug-distillation, image-aug-contrastive (the last two with ``reward.obs=pixels``)."""
@@ -88,8 +97,8 @@ class RunConfig:
             raise ConfigError(f"unknown algo {self.algo!r}; valid choices: {', '.join(ALGORITHMS)}")
         if self.aux not in AUXILIARY_TASKS:
             raise ConfigError(f"unknown aux {self.aux!r}; valid choices: {', '.join(AUXILIARY_TASKS)}")
-        if self.aux != "none" and self.algo != "pebble":
-            raise ConfigError(f"aux={self.aux} needs --algo pebble (it trains the learned reward), got algo={self.algo}")
+        if self.aux != "none" and self.algo not in PREFERENCE_ALGORITHMS:
+            raise ConfigError(f"aux={self.aux} needs --algo pebble or prefppo (it trains the learned reward), got algo={self.algo}")
         if self.aux != "none" and self.reward.network != "saf":
             raise ConfigError(f"aux={self.aux} needs reward.network=saf (REED shares the SAF encoders), got {self.reward.network!r}")
         if self.aux.startswith("image-aug-") and self.reward.obs != "pixels":
@@ -99,8 +108,12 @@ class RunConfig:
             )
         if self.bonus not in REWARD_BONUSES:
             raise ConfigError(f"unknown bonus {self.bonus!r}; valid choices: {', '.join(REWARD_BONUSES)}")
-        if self.bonus != "none" and self.algo != "pebble":
-            raise ConfigError(f"bonus={self.bonus} needs --algo pebble (it scores the learned reward's ensemble), got algo={self.algo}")
+        if self.bonus != "none" and self.algo not in PREFERENCE_ALGORITHMS:
+            raise ConfigError(
+                f"bonus={self.bonus} needs --algo pebble or prefppo (it scores the learned reward's ensemble), got algo={self.algo}"
+            )
+        if self.algo == "prefppo" and self.reward.obs == "pixels":
+            raise ConfigError("reward.obs=pixels is PEBBLE's only (the paper evaluates image rewards on PEBBLE): use --algo pebble")
         if self.reward_from is not None and self.algo != "sac":
             raise ConfigError(f"reward_from needs algo=sac (SAC trains on the frozen reward), got algo={self.algo}")
         for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every"):
@@ -110,7 +123,7 @@ class RunConfig:
             raise ConfigError(f"replay_capacity must be positive, got {self.replay_capacity}")
         if self.episode_length is not None and self.episode_length <= 0:
             raise ConfigError(f"episode_length must be positive, got {self.episode_length}")
-        if self.pebble.num_seed_steps < 1:
+        if self.algo in ("sac", "pebble") and self.pebble.num_seed_steps < 1:
             raise ConfigError(
                 f"pebble.num_seed_steps must be >= 1 (the first SAC update samples a buffered transition), got {self.pebble.num_seed_steps}"
             )
@@ -119,6 +132,11 @@ class RunConfig:
             raise ConfigError(
                 f"pebble.num_seed_steps must be >= {entropy_k + 1} with pebble.num_unsup_steps > 0: PEBBLE's "
                 f"state entropy (k-NN, k = {entropy_k}) needs k + 1 buffered states, got {self.pebble.num_seed_steps}"
+            )
+        if self.algo == "prefppo" and self.prefppo.num_envs < entropy_k + 1:
+            raise ConfigError(
+                f"prefppo.num_envs must be >= {entropy_k + 1}: the state entropy of the first step (k-NN, k = "
+                f"{entropy_k}) needs k + 1 states, got {self.prefppo.num_envs}"
             )
         _check_learning_rates(self)
 
@@ -133,6 +151,16 @@ class RunConfig:
         and a learned reward (``algo=pebble``, or reward reuse). SAC on the ground truth has no
         reward model and ignores ``reward.obs``."""
         return self.reward.obs == "pixels" and (self.algo == "pebble" or self.reward_from is not None)
+
+    @property
+    def learns_reward(self) -> bool:
+        """Whether the reward is learned from preferences (``pebble``, ``prefppo``)."""
+        return self.algo in PREFERENCE_ALGORITHMS
+
+    @property
+    def uses_ppo(self) -> bool:
+        """Whether the agent is PPO (``ppo``, ``prefppo``) rather than SAC."""
+        return self.algo in ("ppo", "prefppo")
 
     @property
     def aux_task(self) -> str | None:

@@ -151,8 +151,60 @@ IMAGE_AUG_PRESET: dict[str, Any] = {
     # paper ran the ablation on DMC only).
 }
 
+# PPO and PrefPPO (``algo=ppo|prefppo``): Paper T3's PPO column ([tex] L768-780; BASELINES.md
+# section 3). Steps are Paper T3's too (500k; 1M quadruped and sweep-into), as for SAC.
+PPO_PRESETS: dict[str, dict[str, Any]] = {
+    "dmc": {
+        "ppo.learning_rate": 5e-5,  # Paper T3 PPO: lr 5e-5 (DMC)
+        "ppo.batch_size": 128,  # Paper T3 PPO: batch 128 (all but cheetah)
+        "ppo.n_steps": 500,  # Paper T3 PPO: rollout 500 (DMC)
+        "ppo.gamma": 0.99,  # Paper T3 PPO
+        "ppo.clip_range": 0.2,  # Paper T3 PPO: clip 0.2 (B-Pref: 0.4 decaying, profile bpref)
+        "ppo.ent_coef": 0.0,  # Paper T3 PPO: entropy 0
+        "ppo.gae_lambda": 0.92,  # Paper T3 PPO: GAE 0.92
+        "prefppo.num_envs": 32,  # Paper T3 PPO: 32 envs per worker (walker)
+        "reward.lr": 5e-4,  # Paper [tex] L797: PrefPPO reward lr 5e-4 (DMC)
+    },
+    "metaworld": {
+        "ppo.learning_rate": 3e-4,  # Paper T3 PPO: lr 3e-4 (MetaWorld)
+        "ppo.batch_size": 128,  # Paper T3 PPO: batch 128
+        "ppo.n_steps": 250,  # Paper T3 PPO: rollout 250 (MetaWorld)
+        "ppo.gamma": 0.99,
+        "ppo.clip_range": 0.2,
+        "ppo.ent_coef": 0.0,
+        "ppo.gae_lambda": 0.92,
+        # Paper T3 lists sweep into with 8 and with 32 envs and no other MetaWorld task;
+        # B-Pref's button-press run_ppo.sh uses 8 (BASELINES.md section 3).
+        "prefppo.num_envs": 8,
+        "reward.lr": 3e-4,  # Paper [tex] L797: PrefPPO reward lr 3e-4 (MetaWorld)
+    },
+    # ours (fast tests): a few thousand steps of a 2-D point
+    "toy": {"steps": 20_000, "ppo.learning_rate": 1e-3, "ppo.batch_size": 64, "ppo.n_steps": 50, "ppo.n_epochs": 10,
+            "ppo.unsuper_n_epochs": 10, "ppo.hidden_units": 64, "ppo.hidden_layers": 2, "prefppo.num_envs": 8,
+            "prefppo.unsup_steps": 2000, "pebble.session_every": 2000},
+    "dmc/cheetah-run": {"ppo.batch_size": 512, "prefppo.num_envs": 16},  # Paper T3 PPO: batch 512, 16 envs (cheetah)
+    "dmc/quadruped-walk": {"prefppo.num_envs": 16},  # Paper T3 PPO: 16 envs (quadruped)
+}
+RUNE_PPO_PRESET: dict[str, Any] = {"rune.beta0": 0.01, "rune.decay": 0.0}
+"""RUNE on PPO: a constant beta of 0.01 (BASELINES.md section 3: RUNE's train_PrefPPO_explore.py)."""
+
+# Profile ``bpref``: B-Pref's own PrefPPO settings (its run_PrefPPO.sh scripts and argparse
+# defaults, BASELINES.md section 3) for ``algo=ppo|prefppo``; SAC runs are unaffected.
+BPREF_PPO_PRESETS: dict[str, dict[str, Any]] = {
+    "dmc": {"steps": 4_000_000, "ppo.clip_range": 0.4, "ppo.clip_decay": True, "ppo.learning_rate": 5e-5,
+            "ppo.batch_size": 64, "ppo.gae_lambda": 0.92, "ppo.use_sde": True, "ppo.sde_sample_freq": 4,
+            "prefppo.num_envs": 32, "reward.lr": 3e-4, "reward.batch_size": 128, "reward.max_epochs": 100},
+    "metaworld": {"steps": 3_000_000, "ppo.clip_range": 0.4, "ppo.clip_decay": True, "ppo.learning_rate": 3e-4,
+                  "ppo.batch_size": 128, "ppo.gae_lambda": 0.92, "ppo.use_sde": True, "ppo.sde_sample_freq": 4,
+                  "prefppo.num_envs": 16, "reward.lr": 3e-4, "reward.batch_size": 128, "reward.max_epochs": 50},
+    "toy": {},
+    "dmc/quadruped-walk": {"ppo.batch_size": 128, "ppo.gae_lambda": 0.9, "prefppo.num_envs": 16},
+    "metaworld/sweep-into-v3": {"ppo.batch_size": 256, "prefppo.num_envs": 32},
+}
+
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {},
+    "bpref": {},  # B-Pref's PrefPPO settings: BPREF_PPO_PRESETS (PPO runs only)
     # A few-minute CPU demo, not a result: small networks (SAC 2 x 256, batch 256), 20k steps,
     # 5 feedback sessions of 20 queries.
     "demo": {
@@ -213,6 +265,14 @@ def resolve_config(
         **(IMAGE_AUG_PRESET if pixels and aux.startswith("image-aug-") else {}),
         **PROFILES[profile],
     }
+    if algo in ("ppo", "prefppo"):
+        layers.update(PPO_PRESETS[suite])
+        layers.update(PPO_PRESETS.get(name, {}))
+        if profile == "bpref":
+            layers.update(BPREF_PPO_PRESETS[suite])
+            layers.update(BPREF_PPO_PRESETS.get(name, {}))
+        if algo == "prefppo":
+            layers.update(RUNE_PPO_PRESET)
     if aux != "none" or pixels:
         # REED and the image-aug ablation share the SAF network's encoders (paper Sec. 4, App.
         # "Image Aug. Task Details"); frames need its separate (conv) state encoder.
@@ -223,7 +283,7 @@ def resolve_config(
     base = RunConfig(task=name, algo="sac").to_dict()
     merged = nested_update(base, {**layers, **user, "algo": algo, "task": name, "aux": aux})
     config = RunConfig.from_dict(merged)
-    if algo == "pebble":
+    if algo in ("pebble", "prefppo"):
         config = _spendable_budget(config, suite, explicit)
     return config
 
@@ -232,22 +292,41 @@ _SCHEDULE_FIELDS = ("steps", "pebble.session_every", "pebble.num_seed_steps", "p
                     "pebble.queries_per_session")
 
 
+_PPO_SCHEDULE_FIELDS = ("steps", "pebble.session_every", "prefppo.unsup_steps", "prefppo.num_envs", "ppo.n_steps",
+                        "pebble.queries_per_session")
+
+
+def feedback_schedule(config: RunConfig) -> tuple[int, int]:
+    """(step of the first session, steps between sessions) of a preference run. PEBBLE: the
+    end of its unsupervised phase, then K. PrefPPO asks at rollout boundaries (every
+    ``num_envs * n_steps`` steps): the first one at or after ``prefppo.unsup_steps``, then every
+    K rounded up to whole rollouts (B-Pref: walker's 32 envs make K = 20k an effective 32k)."""
+    pebble = config.pebble
+    if config.algo != "prefppo":
+        return pebble.first_session_step, pebble.session_every
+    rollout = config.prefppo.num_envs * config.ppo.n_steps
+    return max(1, -(-config.prefppo.unsup_steps // rollout)) * rollout, -(-pebble.session_every // rollout) * rollout
+
+
 def _spendable_budget(config: RunConfig, suite: str, user: set[str]) -> RunConfig:
     """A budget the schedule cannot spend: an error naming the fields, or -- where the paper's
     own tables disagree (a paper amount with the presets' schedule: MetaWorld's 500k steps, K =
     5k and first session at 10k fit 98 sessions) -- a :class:`BudgetWarning` and the config
     resolved to the spendable budget, with the asked one in ``pebble.feedback_requested``."""
     pebble = config.pebble
-    spendable = pebble.spendable_feedback(config.steps)
+    first, every = feedback_schedule(config)
+    sessions = 0 if first >= config.steps else (config.steps - 1 - first) // every + 1
+    spendable = min(pebble.feedback, sessions * pebble.queries_per_session)
     if spendable >= pebble.feedback:
         return config
-    fits = f"{config.steps} steps with the first session at {pebble.first_session_step} and K = {pebble.session_every} " \
-           f"fit {spendable // pebble.queries_per_session} sessions of M = {pebble.queries_per_session}: {spendable} queries"
-    explicit = [key for key in _SCHEDULE_FIELDS if key in user]
+    fits = f"{config.steps} steps with the first session at {first} and one every {every} " \
+           f"fit {sessions} sessions of M = {pebble.queries_per_session}: {spendable} queries"
+    fields = _SCHEDULE_FIELDS if config.algo == "pebble" else _PPO_SCHEDULE_FIELDS
+    explicit = [key for key in fields if key in user]
     if explicit or pebble.feedback not in QUERIES_PER_SESSION.get(suite, {}) or spendable == 0:
         raise ConfigError(
             f"pebble.feedback={pebble.feedback} cannot be spent: {fits}; lower pebble.feedback or change "
-            f"{', '.join(explicit or _SCHEDULE_FIELDS)}"
+            f"{', '.join(explicit or fields)}"
         )
     warnings.warn(BudgetWarning(
         f"{config.task}: the paper's budget of {pebble.feedback} queries cannot be spent ({fits}; the paper's Tables 3 "

@@ -2,18 +2,29 @@
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from reedrl.agents import SACAgent, StateEntropyReward
+from reedrl.agents import PPOAgent, SACAgent, StateEntropyReward
 from reedrl.agents.state_entropy import StateEntropyConfig
+from reedrl.algorithms.hooks import LoopHook
 from reedrl.algorithms.pebble import LoopComponents, LoopState, PebbleLoop
+from reedrl.algorithms.prefppo import (
+    ObservationNormalizer,
+    PhaseStates,
+    PrefPPOComponents,
+    PrefPPOLoop,
+    PrefPPOState,
+    make_vector_env,
+)
 from reedrl.algorithms.probe import PROBE_FILE, RewardProbe
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
@@ -22,6 +33,7 @@ from reedrl.envs import pixels as pixel_envs
 from reedrl.errors import ConfigError, RunDirectoryError
 from reedrl.experiments.config import RunConfig
 from reedrl.experiments.logger import RunLogger
+from reedrl.experiments.presets import feedback_schedule
 from reedrl.experiments.reward_reuse import (
     check_reward_source,
     load_frozen_reward,
@@ -30,9 +42,11 @@ from reedrl.experiments.reward_reuse import (
 )
 from reedrl.experiments.rundir import RunDirectory
 from reedrl.queries import make_sampler
+from reedrl.queries.base import QuerySampler
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble
 from reedrl.rewards.rune import RuneBonus
 from reedrl.teachers import make_teacher
+from reedrl.teachers.base import Teacher
 from reedrl.utils.device import resolve_device
 from reedrl.utils.rng import derive_seed, numpy_generator, torch_generator
 
@@ -74,50 +88,118 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
             pixel_envs.render_frame, size=config.pixels.size, shadows=config.pixels.shadows
         )
     if config.algo == "pebble":
-        pebble = config.pebble
         parts.entropy = StateEntropyReward(k=StateEntropyConfig().k, device=device)
-        parts.reward_model = RewardEnsemble(
-            frames or obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
-        )
-        parts.reward_trainer = PreferenceRewardTrainer(parts.reward_model, config.reward, rng=numpy_generator(config.seed, "reward-trainer"))
-        parts.teacher = make_teacher(
-            pebble.teacher,
-            segment_length=pebble.segment_length,
-            episode_length=env.episode_length,
-            seed=derive_seed(config.seed, "teacher"),
-            **pebble.teacher_overrides,
-        )
-        parts.sampler = make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
-        if config.bonus == "rune":
-            parts.bonus = RuneBonus(config.rune)
-        if config.aux_task is not None:
-            from reedrl.reed.task import REEDHook
-
-            assert config.aux_objective is not None
-            parts.hooks.append(
-                REEDHook(
-                    config.reed, config.aux_objective, parts.reward_model, torch_generator(config.seed, "reed", device=device),
-                    task=config.aux_task,
-                )
-            )
-        if pebble.reward_probe_size > 0:
-            parts.hooks.append(RewardProbe(pebble.reward_probe_size, parts.rngs["probe"]))
-        if resume and run_dir.preferences_path.exists():
-            parts.preferences = PreferenceDataset.open(run_dir.preferences_path)
-        else:
-            parts.preferences = PreferenceDataset.create(
-                run_dir.preferences_path, obs_dim, act_dim, pebble.segment_length, frame_shape=frames
-            )
+        preference = preference_parts(config, run_dir, resume, obs_dim, act_dim, env.episode_length, device, parts.rngs, frames)
+        parts.reward_model, parts.reward_trainer = preference.reward_model, preference.reward_trainer
+        parts.teacher, parts.sampler, parts.preferences = preference.teacher, preference.sampler, preference.preferences
+        parts.hooks.extend(preference.hooks)
+        parts.bonus = preference.bonus
     return parts
 
 
-def _component_states(parts: LoopComponents, state: LoopState) -> dict[str, Any]:
+@dataclass
+class PreferenceParts:
+    """The preference-learning components PEBBLE and PrefPPO share."""
+
+    reward_model: RewardEnsemble
+    reward_trainer: PreferenceRewardTrainer
+    teacher: Teacher
+    sampler: QuerySampler
+    preferences: PreferenceDataset
+    hooks: list[LoopHook]
+    bonus: RuneBonus | None
+
+
+def preference_parts(
+    config: RunConfig,
+    run_dir: RunDirectory,
+    resume: bool,
+    obs_dim: int,
+    act_dim: int,
+    episode_length: int,
+    device: torch.device,
+    rngs: dict[str, np.random.Generator],
+    frames: tuple[int, int, int] | None = None,
+) -> PreferenceParts:
+    """Reward ensemble and trainer, teacher, sampler, the hooks (REED, the reward probe), RUNE's
+    bonus and the durable preference log (reopened on resume), seeded from the run seed."""
+    pebble = config.pebble
+    reward_model = RewardEnsemble(
+        frames or obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
+    )
+    hooks: list[LoopHook] = []
+    if config.aux_task is not None:
+        from reedrl.reed.task import REEDHook
+
+        assert config.aux_objective is not None
+        hooks.append(
+            REEDHook(
+                config.reed, config.aux_objective, reward_model, torch_generator(config.seed, "reed", device=device),
+                task=config.aux_task,
+            )
+        )
+    if pebble.reward_probe_size > 0:
+        hooks.append(RewardProbe(pebble.reward_probe_size, rngs["probe"]))
+    if resume and run_dir.preferences_path.exists():
+        preferences = PreferenceDataset.open(run_dir.preferences_path)
+    else:
+        preferences = PreferenceDataset.create(run_dir.preferences_path, obs_dim, act_dim, pebble.segment_length, frame_shape=frames)
+    return PreferenceParts(
+        reward_model=reward_model,
+        reward_trainer=PreferenceRewardTrainer(reward_model, config.reward, rng=numpy_generator(config.seed, "reward-trainer")),
+        teacher=make_teacher(
+            pebble.teacher, segment_length=pebble.segment_length, episode_length=episode_length,
+            seed=derive_seed(config.seed, "teacher"), **pebble.teacher_overrides,
+        ),
+        sampler=make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier),
+        preferences=preferences,
+        hooks=hooks,
+        bonus=RuneBonus(config.rune) if config.bonus == "rune" else None,
+    )
+
+
+def build_ppo_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> PrefPPOComponents:
+    """The PPO loop's components (``algo=ppo|prefppo``); seeding happens here and only here."""
+    device = resolve_device(config.device)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    envs = make_vector_env(config)
+    eval_env = make_env(config.task, seed=derive_seed(config.seed, "env"), episode_length=config.episode_length)
+    obs_dim = int(envs.single_observation_space.shape[0])
+    act_dim = int(envs.single_action_space.shape[0])
+    agent = PPOAgent(obs_dim, act_dim, config.ppo, device=device, generator=torch_generator(config.seed, "ppo", device=device))
+    parts = PrefPPOComponents(
+        config=config,
+        envs=envs,
+        eval_env=eval_env,
+        agent=agent,
+        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity),
+        device=device,
+        rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
+        obs_normalizer=ObservationNormalizer(obs_dim, config.prefppo.clip_obs, config.prefppo.normalize_obs),
+    )
+    if config.algo == "prefppo":
+        parts.entropy = StateEntropyReward(k=StateEntropyConfig().k, device=device)
+        parts.phase_states = PhaseStates(obs_dim)
+        preference = preference_parts(config, run_dir, resume, obs_dim, act_dim, eval_env.episode_length, device, parts.rngs)
+        parts.reward_model, parts.reward_trainer = preference.reward_model, preference.reward_trainer
+        parts.teacher, parts.sampler, parts.preferences = preference.teacher, preference.sampler, preference.preferences
+        parts.hooks.extend(preference.hooks)
+        parts.bonus = preference.bonus
+    return parts
+
+
+def _component_states(parts: LoopComponents | PrefPPOComponents, state: LoopState | PrefPPOState) -> dict[str, Any]:
     out: dict[str, Any] = {
-        "loop": vars(state).copy(),
+        "loop": copy.deepcopy(vars(state)),
         "agent": parts.agent.state_dict(),
         "rngs": {name: rng.bit_generator.state for name, rng in parts.rngs.items()},
         "hooks": [h.state_dict() for h in parts.hooks],
     }
+    if isinstance(parts, PrefPPOComponents):
+        out["obs_normalizer"] = parts.obs_normalizer.state_dict()
+        if parts.phase_states is not None:
+            out["phase_states"] = parts.phase_states.state_dict()
     if parts.learns_reward:
         assert parts.entropy and parts.reward_model and parts.reward_trainer and parts.teacher
         out["entropy"] = parts.entropy.state_dict()
@@ -127,7 +209,7 @@ def _component_states(parts: LoopComponents, state: LoopState) -> dict[str, Any]
     return out
 
 
-def _restore(parts: LoopComponents, saved: dict[str, Any]) -> LoopState:
+def _restore(parts: LoopComponents | PrefPPOComponents, saved: dict[str, Any]) -> LoopState | PrefPPOState:
     parts.agent.load_state_dict(saved["agent"])
     for name, rng_state in saved["rngs"].items():
         parts.rngs[name].bit_generator.state = rng_state
@@ -139,6 +221,14 @@ def _restore(parts: LoopComponents, saved: dict[str, Any]) -> LoopState:
         parts.reward_model.load_state_dict(saved["reward_model"])
         parts.reward_trainer.load_state_dict(saved["reward_trainer"])
         parts.teacher.load_state_dict(saved["teacher"])
+    if isinstance(parts, PrefPPOComponents):
+        parts.obs_normalizer.load_state_dict(saved["obs_normalizer"])
+        if "phase_states" in saved:
+            assert parts.phase_states is not None
+            parts.phase_states.load_state_dict(saved["phase_states"])
+        elif parts.phase_states is not None:  # checkpointed after the unsupervised phase
+            parts.phase_states = None
+        return PrefPPOState(**saved["loop"])
     return LoopState(**saved["loop"])
 
 
@@ -172,15 +262,19 @@ class _Progress:
 def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) -> dict[str, Any]:
     """Train (or resume) the run in ``run_dir``; returns the summary written to ``summary.json``."""
     config = run_dir.config
-    parts = build_components(config, run_dir, resume)
-    state = LoopState()
+    parts: LoopComponents | PrefPPOComponents
+    state: LoopState | PrefPPOState
+    if config.uses_ppo:
+        parts, state = build_ppo_components(config, run_dir, resume), PrefPPOState()
+    else:
+        parts, state = build_components(config, run_dir, resume), LoopState()
     if resume:
         checkpoint = run_dir.latest_checkpoint()
         if checkpoint is not None:
             try:
                 saved = torch.load(checkpoint / "state.pt", map_location=parts.device, weights_only=False)
                 parts.buffer = ReplayBuffer.load(checkpoint / "buffer")
-                if (parts.buffer.bonuses is not None) != (config.bonus != "none"):
+                if isinstance(parts, LoopComponents) and (parts.buffer.bonuses is not None) != (config.bonus != "none"):
                     raise ValueError(f"its buffer {'has' if parts.buffer.bonuses is not None else 'lacks'} "
                                      f"reward bonuses but the config says bonus={config.bonus}")
                 state = _restore(parts, saved)
@@ -198,7 +292,9 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
     bar = _Progress(config, state.step, progress)
     wall_start = time.perf_counter()
 
-    def on_event(event: str, s: LoopState, data: dict[str, Any]) -> None:
+    metaworld = config.task.startswith("metaworld/")
+
+    def on_event(event: str, s: Any, data: dict[str, Any]) -> None:
         if event == "step":
             bar.update(s)
         elif event == "update":  # the loop emits it every UPDATE_LOG_EVERY steps
@@ -218,7 +314,7 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
                 "episode": s.episode,
                 "eval_return": float(np.mean(returns)),
                 "eval_return_std": float(np.std(returns)),
-                "success_rate": float(np.mean(successes)) if parts.env.suite == "metaworld" else math.nan,
+                "success_rate": float(np.mean(successes)) if metaworld else math.nan,
                 "feedback_used": s.feedback_used,
                 "feedback_labelled": s.feedback_labelled,
                 "reward_accuracy": s.reward_accuracy,
@@ -231,7 +327,12 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
             run_dir.save_checkpoint(s.step, _component_states(parts, s), parts.buffer)
 
     try:
-        state = PebbleLoop(parts, state, on_event, update_metrics_every=UPDATE_LOG_EVERY).run()
+        if isinstance(parts, PrefPPOComponents):
+            assert isinstance(state, PrefPPOState)
+            state = PrefPPOLoop(parts, state, on_event).run()
+        else:
+            assert isinstance(state, LoopState)
+            state = PebbleLoop(parts, state, on_event, update_metrics_every=UPDATE_LOG_EVERY).run()
     finally:
         bar.close()
         logger.close()
@@ -244,7 +345,7 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
         "steps": state.step,
         "episodes": state.episode,
         "final_eval_return": state.last_eval_return,
-        "final_success_rate": state.last_eval_success if parts.env.suite == "metaworld" else None,
+        "final_success_rate": state.last_eval_success if metaworld else None,
         "feedback_used": state.feedback_used,
         "feedback_labelled": state.feedback_labelled,
         "reward_accuracy": None if math.isnan(state.reward_accuracy) else state.reward_accuracy,
@@ -280,14 +381,20 @@ def check_components(config: RunConfig) -> None:
         check_reward_source(config)
     if config.renders_frames:
         pixel_envs.frame_shape(config.task, config.pixels.size)  # suites without frames (toy) fail here
-    if config.algo == "pebble":
+    if config.learns_reward:
         pebble = config.pebble
         episode_length = make_env(config.task, seed=0, episode_length=config.episode_length).episode_length
-        if pebble.first_session_step < episode_length:
-            # The first session draws its segments from complete episodes.
+        # The first session draws its segments from complete episodes.
+        if config.algo == "pebble" and pebble.first_session_step < episode_length:
             raise ConfigError(
                 f"pebble.num_seed_steps + pebble.num_unsup_steps = {pebble.first_session_step}: the first feedback "
                 f"session needs a complete episode ({episode_length} steps on {config.task}) before it"
+            )
+        first, _ = feedback_schedule(config)
+        if config.algo == "prefppo" and first // config.prefppo.num_envs < episode_length:
+            raise ConfigError(
+                f"prefppo.unsup_steps={config.prefppo.unsup_steps}: the first feedback session (step {first}, "
+                f"{first // config.prefppo.num_envs} steps per env) needs a complete episode ({episode_length} steps) before it"
             )
         make_teacher(
             pebble.teacher,

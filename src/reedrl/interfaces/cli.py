@@ -25,7 +25,7 @@ def _parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train a run (or resume one with --resume RUN_DIR)")
     train.add_argument("task", nargs="?", help="task, e.g. walker-walk, dmc/cheetah-run, metaworld/button-press-v3")
     train.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR from its last checkpoint")
-    train.add_argument("--algo", default="pebble", help="sac (ground-truth reward) or pebble (default)")
+    train.add_argument("--algo", default="pebble", help="sac or ppo (ground-truth reward), pebble (default) or prefppo")
     train.add_argument(
         "--aux", default="none",
         help="reward auxiliary task: none, reed-distillation, reed-contrastive (REED, paper Sec. 4), "

@@ -1,0 +1,375 @@
+"""The PPO loop: PrefPPO (B-Pref ``train_PrefPPO.py``; BASELINES.md section 3) and PPO on
+the ground truth.
+
+``algo=ppo`` collects rollouts of ``ppo.n_steps`` steps from ``prefppo.num_envs`` envs and
+trains on the environment's reward. ``algo=prefppo``:
+
+1. for ``prefppo.unsup_steps`` environment steps (summed over envs) the reward of (s_t, a_t) is
+   PEBBLE's k-NN state entropy of the raw s_t among every raw state of the phase so far (s_t
+   included, its zero self-distance skipped; k = 5, running std), and each update runs
+   ``ppo.unsuper_n_epochs`` (50) epochs instead of ``ppo.n_epochs`` (20);
+2. after the update of the rollout that reaches it: the first feedback session (uniform
+   sampler) and the value head reset -- only the final value layer, as B-Pref's
+   ``policy.reset_value()``: the trunk's features of the states stay useful, the head's scale
+   was fitted to the entropy reward;
+3. from then on each step's reward is r_hat(s_t, a_t) when it is collected (B-Pref; with
+   ``bonus=rune``, + beta * the ensemble's std, beta constant 0.01); a session runs after a
+   rollout is collected, before its GAE, every K steps (rounded up to whole rollouts) while
+   feedback remains, and ``prefppo.relabel_rollout`` rescores that rollout with the new r_hat.
+
+Sessions are :class:`reedrl.algorithms.session.FeedbackSession`, the component PEBBLE calls:
+REED, RUNE and the reward probe plug in there. Their segments, reference returns and REED's
+(s_t, a_t, s_{t+k}) come from a transition store (a :class:`ReplayBuffer` of ``capacity``
+rows, every step of every env, the unsupervised phase included), fed whole episodes by
+:class:`reedrl.data.episode_staging.EpisodeStaging`.
+
+Episodes are reset by the loop (gymnasium's autoreset disabled), each with a seed derived from
+(run seed, env, episode of that env). Checkpoints are taken at rollout boundaries where every
+env has just been reset (DMC: every second rollout), so a resumed run re-resets them with the
+same seeds and continues exactly as the uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from reedrl.agents import PPOAgent, StateEntropyReward
+from reedrl.agents.ppo import PPORollout
+from reedrl.algorithms.hooks import LoopHook, RewardTrainer
+from reedrl.algorithms.session import FeedbackSession
+from reedrl.data.episode_staging import EpisodeStaging
+from reedrl.data.preferences import PreferenceDataset
+from reedrl.data.replay import ReplayBuffer
+from reedrl.envs import make_env
+from reedrl.experiments.config import RunConfig
+from reedrl.queries.base import QuerySampler
+from reedrl.rewards import RewardEnsemble
+from reedrl.rewards.rune import RuneBonus
+from reedrl.teachers.base import Teacher
+from reedrl.utils.rng import derive_seed
+from reedrl.utils.running_stats import RunningMeanStd
+
+
+@dataclass
+class PrefPPOState:
+    """Counters of the PPO loop; saved in every checkpoint."""
+
+    step: int = 0
+    episode: int = 0
+    env_episodes: list[int] = field(default_factory=list)
+    """Episodes started per env (the reset seed of the next one derives from it)."""
+    updates: int = 0
+    sessions: int = 0
+    last_session_step: int = 0
+    feedback_used: int = 0
+    feedback_labelled: int = 0
+    evaluations: int = 0
+    last_checkpoint_step: int = 0
+    reward_accuracy: float = math.nan
+    last_eval_return: float = math.nan
+    last_eval_success: float = math.nan
+    wall_time: float = 0.0
+
+
+class ObservationNormalizer:
+    """Running mean/std of the policy's observations, clipped (B-Pref ``VecNormalize`` with
+    ``norm_reward=False``); updated with every collected batch, frozen for evaluation."""
+
+    def __init__(self, obs_dim: int, clip: float, enabled: bool) -> None:
+        self.stats, self.clip, self.enabled = RunningMeanStd((obs_dim,)), clip, enabled
+
+    def update(self, obs: np.ndarray) -> None:
+        if self.enabled:
+            self.stats.update(torch.from_numpy(obs))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if not self.enabled:
+            return obs
+        mean = self.stats.mean.numpy()
+        var = self.stats.m2.numpy() / max(self.stats.count, 1)
+        return np.clip((obs - mean) / np.sqrt(var + 1e-8), -self.clip, self.clip).astype(np.float32)
+
+    def state_dict(self) -> dict[str, object]:
+        return {"stats": self.stats.state_dict()}
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self.stats.load_state_dict(state["stats"])  # type: ignore[arg-type]
+
+
+class PhaseStates:
+    """The raw states of PrefPPO's unsupervised phase (the k-NN reference set), grown by
+    doubling; checkpointed with the loop."""
+
+    def __init__(self, obs_dim: int) -> None:
+        self.rows, self.size = np.zeros((1024, obs_dim), np.float32), 0
+
+    def add(self, obs: np.ndarray) -> None:
+        if self.rows.shape[0] < self.size + len(obs):
+            grown = np.zeros((max(self.size + len(obs), 2 * self.rows.shape[0]), self.rows.shape[1]), np.float32)
+            grown[: self.size] = self.rows[: self.size]
+            self.rows = grown
+        self.rows[self.size : self.size + len(obs)] = obs
+        self.size += len(obs)
+
+    def view(self) -> np.ndarray:
+        return self.rows[: self.size]
+
+    def state_dict(self) -> dict[str, object]:
+        return {"states": self.view().copy()}
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        states = np.asarray(state["states"], np.float32)
+        self.rows, self.size = np.zeros((max(1024, len(states)), self.rows.shape[1]), np.float32), 0
+        self.add(states)
+
+
+@dataclass
+class PrefPPOComponents:
+    """Everything the PPO loop composes. Preference parts are None for ``algo=ppo``."""
+
+    config: RunConfig
+    envs: gym.vector.VectorEnv
+    eval_env: gym.Env
+    agent: PPOAgent
+    buffer: ReplayBuffer
+    """The transition store (every step of every env, whole episodes)."""
+    device: torch.device
+    rngs: dict[str, np.random.Generator]
+    obs_normalizer: ObservationNormalizer
+    entropy: StateEntropyReward | None = None
+    reward_model: RewardEnsemble | None = None
+    reward_trainer: RewardTrainer | None = None
+    teacher: Teacher | None = None
+    sampler: QuerySampler | None = None
+    preferences: PreferenceDataset | None = None
+    hooks: list[LoopHook] = field(default_factory=list)
+    bonus: RuneBonus | None = None
+    phase_states: PhaseStates | None = None
+    """Raw states of the unsupervised phase so far (the k-NN reference set); None after it."""
+
+    @property
+    def learns_reward(self) -> bool:
+        return self.config.algo == "prefppo"
+
+
+def make_vector_env(config: RunConfig) -> gym.vector.VectorEnv:
+    """``prefppo.num_envs`` copies of the task (one construction seed: a MetaWorld goal is the
+    run's, as for SAC), sync or async, with autoreset disabled (the loop resets, seeded)."""
+    env_seed = derive_seed(config.seed, "env")
+    build = functools.partial(make_env, config.task, seed=env_seed, episode_length=config.episode_length)
+    cls = gym.vector.SyncVectorEnv if config.prefppo.vector_env == "sync" else gym.vector.AsyncVectorEnv
+    return cls([build] * config.prefppo.num_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+
+Callback = Callable[[str, Any, dict[str, Any]], None]
+
+
+class PrefPPOLoop:
+    """Runs the PPO loop over :class:`PrefPPOComponents`; the state is in :attr:`state`."""
+
+    def __init__(self, parts: PrefPPOComponents, state: PrefPPOState, callback: Callback) -> None:
+        self.parts, self.state, self.emit, self.config = parts, state, callback, parts.config
+        n = self.config.prefppo.num_envs
+        if not state.env_episodes:
+            state.env_episodes = [0] * n
+        self.staging = EpisodeStaging(parts.buffer, n)
+        self.session: FeedbackSession | None = None
+        if parts.learns_reward:
+            assert parts.reward_model is not None and parts.reward_trainer is not None and parts.teacher is not None
+            assert parts.sampler is not None and parts.preferences is not None
+            self.session = FeedbackSession(
+                self.config.pebble, parts.reward_model, parts.reward_trainer, parts.teacher, parts.sampler,
+                parts.preferences, parts.hooks, parts.rngs, self.config.reward.batch_size,
+            )
+        self._returns = np.zeros(n)
+        self._successes = np.zeros(n)
+
+    # ================================================================== the loop
+    def run(self) -> PrefPPOState:
+        p, s, cfg = self.parts, self.state, self.config
+        n, horizon = cfg.prefppo.num_envs, cfg.ppo.n_steps
+        started = time.perf_counter() - s.wall_time
+        # Every env at an episode start: a clean boundary (a resumed run restarts the episodes
+        # its checkpoint was taken at the start of).
+        obs = self._reset(np.ones(n, dtype=bool), restart=s.step > 0)
+        clean = True
+        while s.step < cfg.steps:
+            s.wall_time = time.perf_counter() - started
+            self._maybe_evaluate()
+            if clean and s.step - s.last_checkpoint_step >= cfg.checkpoint_every:
+                s.last_checkpoint_step = s.step
+                self.emit("checkpoint", s, {})
+            unsupervised = p.learns_reward and s.sessions == 0
+            rollout, obs, clean = self._collect(obs, horizon, unsupervised)
+            if p.learns_reward and not unsupervised and self.session is not None and self._session_due():
+                self._feedback_session(first=False)
+                if cfg.prefppo.relabel_rollout:
+                    rollout["rewards"] = self._score(rollout["raw_obs"], rollout["actions"])
+            advantages, returns = p.agent.compute_gae(
+                rollout["rewards"], rollout["values"], rollout["next_values"], rollout["terminated"], rollout["truncated"]
+            )
+            progress_remaining = max(0.0, 1.0 - s.step / cfg.steps)
+            metrics = p.agent.update(
+                PPORollout(rollout["obs"], rollout["raw_actions"], rollout["log_probs"], advantages, returns, rollout["values"]),
+                epochs=cfg.ppo.unsuper_n_epochs if unsupervised else cfg.ppo.n_epochs,
+                clip=cfg.ppo.clip_at(progress_remaining),
+            )
+            s.updates += 1
+            self.emit("update", s, metrics)
+            if unsupervised and s.step >= cfg.prefppo.unsup_steps:
+                self._feedback_session(first=True)
+                p.agent.reset_value_head()  # B-Pref policy.reset_value(): the final value layer only
+                p.phase_states = None  # the k-NN reference set is needed no more
+        s.wall_time = time.perf_counter() - started
+        self._maybe_evaluate(final=True)
+        return s
+
+    # ================================================================== pieces
+    def _reset(self, mask: np.ndarray, obs: np.ndarray | None = None, restart: bool = False) -> np.ndarray:
+        """Start the next episode of the envs in ``mask``, each with its derived seed; returns
+        every env's obs. ``restart``: start the current episodes again instead (a resume at a
+        clean boundary, where every env had just been reset)."""
+        s, cfg = self.state, self.config
+        offset = 1 if restart else 0
+        seeds = [derive_seed(cfg.seed, "train-episode", i, s.env_episodes[i] - offset) for i in range(len(mask))]
+        fresh, _ = self.parts.envs.reset(seed=seeds, options={"reset_mask": mask})
+        if not restart:
+            for i in np.flatnonzero(mask):
+                s.env_episodes[i] += 1
+        if obs is None:
+            return np.asarray(fresh, dtype=np.float32)
+        obs = obs.copy()
+        obs[mask] = fresh[mask]
+        return obs
+
+    def _collect(self, obs: np.ndarray, horizon: int, unsupervised: bool) -> tuple[dict[str, np.ndarray], np.ndarray, bool]:
+        """One rollout of ``horizon`` steps per env. Returns its arrays, the obs after it and
+        whether every env is at an episode start (a clean boundary)."""
+        p, s = self.parts, self.state
+        n, obs_dim = obs.shape
+        act_dim = p.envs.single_action_space.shape[0]
+        out = {
+            "obs": np.zeros((horizon, n, obs_dim), np.float32),
+            "raw_obs": np.zeros((horizon, n, obs_dim), np.float32),
+            "raw_actions": np.zeros((horizon, n, act_dim), np.float32),
+            "actions": np.zeros((horizon, n, act_dim), np.float32),
+            "log_probs": np.zeros((horizon, n), np.float32),
+            "values": np.zeros((horizon, n), np.float32),
+            "rewards": np.zeros((horizon, n), np.float32),
+            "next_values": np.zeros((horizon, n), np.float32),
+            "terminated": np.zeros((horizon, n), bool),
+            "truncated": np.zeros((horizon, n), bool),
+        }
+        clean = False
+        for t in range(horizon):
+            p.obs_normalizer.update(obs)
+            policy_obs = p.obs_normalizer(obs)
+            step = p.agent.act(policy_obs)
+            next_obs, true_rewards, terminated, truncated, infos = p.envs.step(step.actions)
+            next_obs = np.asarray(next_obs, dtype=np.float32)
+            terminated, truncated = np.asarray(terminated, bool), np.asarray(truncated, bool)
+            if unsupervised:
+                rewards = self._entropy_reward(obs)
+            elif p.learns_reward:
+                rewards = self._score(obs, step.actions)
+            else:
+                rewards = np.asarray(true_rewards, np.float32)
+            out["obs"][t], out["raw_obs"][t], out["raw_actions"][t], out["actions"][t] = policy_obs, obs, step.raw_actions, step.actions
+            out["log_probs"][t], out["values"][t], out["rewards"][t] = step.log_probs, step.values, rewards
+            out["terminated"][t], out["truncated"][t] = terminated, truncated
+            done = terminated | truncated
+            self.staging.add(obs, step.actions, rewards, true_rewards, next_obs, terminated, done)
+            # The value of each step's true next state: a truncation bootstraps from its final
+            # observation (before the reset); the others are the next row's values (filled below).
+            if truncated.any():
+                out["next_values"][t][truncated] = p.agent.value(p.obs_normalizer(next_obs[truncated]))
+            self._returns += np.asarray(true_rewards, np.float64)
+            success = infos.get("success") if isinstance(infos, dict) else None
+            if success is not None:
+                self._successes = np.maximum(self._successes, np.asarray(success, np.float64))
+            s.step += n
+            for i in np.flatnonzero(done):
+                s.episode += 1
+                self.emit("episode", s, {"episode_return": float(self._returns[i]), "episode_success": float(self._successes[i])})
+                self._returns[i], self._successes[i] = 0.0, 0.0
+            self.emit("step", s, {})
+            obs = self._reset(done, next_obs) if done.any() else next_obs
+            clean = bool(done.all())
+        # rows not ended by a truncation bootstrap from the next row's value (the last row
+        # from the value of the obs after the rollout; a terminated row's is ignored by GAE)
+        following = np.concatenate([out["values"][1:], p.agent.value(p.obs_normalizer(obs))[None]], axis=0)
+        keep = out["truncated"]
+        out["next_values"] = np.where(keep, out["next_values"], following)
+        return out, obs, clean
+
+    def _entropy_reward(self, obs: np.ndarray) -> np.ndarray:
+        """k-NN state entropy of each raw s_t among the phase's raw states, s_t added first."""
+        p = self.parts
+        assert p.entropy is not None and p.phase_states is not None
+        p.phase_states.add(obs)
+        states = torch.from_numpy(p.phase_states.view())
+        return p.entropy(torch.from_numpy(obs), states).squeeze(1).numpy().astype(np.float32)
+
+    def _score(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """r_hat (+ RUNE's weighted std) of raw (s, a) rows, any leading shape."""
+        p = self.parts
+        assert p.reward_model is not None
+        flat_obs, flat_act = obs.reshape(-1, obs.shape[-1]), actions.reshape(-1, actions.shape[-1])
+        if p.bonus is not None:
+            rewards, bonuses = p.bonus.score(p.reward_model, flat_obs, flat_act)
+            rewards = rewards + np.float32(p.bonus.weight(self.state.step)) * bonuses
+        else:
+            rewards = p.reward_model.predict(flat_obs, flat_act)
+        return np.asarray(rewards, np.float32).reshape(obs.shape[:-1])
+
+    def _session_due(self) -> bool:
+        s, pebble = self.state, self.config.pebble
+        return s.feedback_used < pebble.feedback and s.step - s.last_session_step >= pebble.session_every
+
+    def _feedback_session(self, first: bool) -> None:
+        s = self.state
+        assert self.session is not None
+        started = time.perf_counter()
+        metrics = self.session.run(s, self.parts.buffer, first)
+        s.sessions += 1
+        s.last_session_step = s.step
+        metrics["time/session_s"] = time.perf_counter() - started
+        self.emit("session", s, metrics)
+
+    def _maybe_evaluate(self, final: bool = False) -> None:
+        s, cfg = self.state, self.config
+        due = s.step >= (s.evaluations + 1) * cfg.eval_every
+        if not due and not (final and s.evaluations * cfg.eval_every < s.step):
+            return
+        returns, successes = self.evaluate()
+        s.evaluations = max(s.evaluations + 1, s.step // cfg.eval_every)
+        s.last_eval_return = float(np.mean(returns))
+        s.last_eval_success = float(np.mean(successes))
+        self.emit("eval", s, {"returns": returns, "successes": successes})
+
+    def evaluate(self) -> tuple[np.ndarray, np.ndarray]:
+        """``eval_episodes`` deterministic episodes (frozen observation statistics)."""
+        p, cfg = self.parts, self.config
+        returns, successes = [], []
+        for episode in range(cfg.eval_episodes):
+            obs, _ = p.eval_env.reset(seed=derive_seed(cfg.seed, "eval", self.state.evaluations, episode))
+            total, success, done = 0.0, 0.0, False
+            while not done:
+                policy_obs = p.obs_normalizer(np.asarray(obs, np.float32)[None])
+                action = p.agent.act(policy_obs, deterministic=True).actions[0]
+                obs, reward, terminated, truncated, info = p.eval_env.step(action)
+                total += float(reward)
+                success = max(success, float(info.get("success", 0.0)))
+                done = terminated or truncated
+            returns.append(total)
+            successes.append(success)
+        return np.asarray(returns), np.asarray(successes)

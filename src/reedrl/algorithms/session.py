@@ -1,0 +1,179 @@
+"""One feedback session, the component every preference loop (PEBBLE, PrefPPO) calls.
+
+A session (SPEC.md, "Query selection"; paper Alg. 1):
+
+1. the hooks' ``before_reward_update`` (REED trains its SPR task here);
+2. the teacher's adaptive thresholds follow the mean return of the last episodes;
+3. ``num_queries`` pairs are selected from candidate segments of recent complete episodes
+   (uniform at the first session, the configured sampler after);
+4. they are labelled -- labels stored before a crash first, the teacher for the rest -- and
+   appended to the durable preference log;
+5. the reward model is trained on every labelled pair, then the hooks' ``after_reward_update``.
+
+What a loop does with the new reward (PEBBLE relabels its replay buffer, PrefPPO scores its
+next rollouts) is the loop's business: :meth:`FeedbackSession.relabel_fn` gives the reward
+function a hook asks for, if any. REED, RUNE, SURF and MRN plug in here and in the loops'
+small hook points, never in a copy of this logic.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Protocol
+
+import numpy as np
+
+from reedrl.algorithms.config import PebbleConfig
+from reedrl.algorithms.hooks import LoopHook, RewardTrainer, SessionContext
+from reedrl.data.preferences import PreferenceDataset
+from reedrl.data.replay import ReplayBuffer, RewardFunction
+from reedrl.data.segments import SegmentPairs, Segments
+from reedrl.queries import make_sampler
+from reedrl.queries.base import QuerySampler
+from reedrl.rewards import RewardEnsemble
+from reedrl.teachers.base import Teacher
+
+
+class FeedbackCounters(Protocol):
+    """The loop state a session reads and advances (PEBBLE's and PrefPPO's states have these)."""
+
+    step: int
+    sessions: int
+    feedback_used: int
+    feedback_labelled: int
+    reward_accuracy: float
+
+
+class FeedbackSession:
+    """Selects, labels and learns from one session's queries; see the module docstring.
+
+    ``schedule``: the feedback settings (budget, M, segment length, sampler candidates, recent
+    episodes); ``rngs``: the loop's named generators (``segments``, ``sampler``, ``hooks``), so
+    a session draws exactly what it drew when it was a method of the PEBBLE loop.
+    """
+
+    def __init__(
+        self,
+        schedule: PebbleConfig,
+        reward_model: RewardEnsemble,
+        reward_trainer: RewardTrainer,
+        teacher: Teacher,
+        sampler: QuerySampler,
+        preferences: PreferenceDataset,
+        hooks: Sequence[LoopHook],
+        rngs: dict[str, np.random.Generator],
+        reward_batch_size: int | None,
+    ) -> None:
+        self.schedule, self.reward_model, self.reward_trainer = schedule, reward_model, reward_trainer
+        self.teacher, self.sampler, self.preferences = teacher, sampler, preferences
+        self.hooks, self.rngs, self.reward_batch_size = list(hooks), rngs, reward_batch_size
+        self._uniform = make_sampler("uniform")
+
+    def due(self, state: FeedbackCounters, step: int) -> bool:
+        """A session after the first one is due at ``step`` (``first_session_step + i K``) while
+        feedback remains."""
+        schedule = self.schedule
+        return (
+            step > schedule.first_session_step
+            and state.feedback_used < schedule.feedback
+            and (step - schedule.first_session_step) % schedule.session_every == 0
+        )
+
+    def context(self, state: FeedbackCounters, buffer: ReplayBuffer) -> SessionContext:
+        return SessionContext(state.step, state.sessions, buffer, self.reward_model, self.preferences, self.rngs["hooks"])
+
+    def run(self, state: FeedbackCounters, buffer: ReplayBuffer, first: bool) -> dict[str, float]:
+        """Steps 1-5 of the module docstring on ``buffer`` (segments, reference returns, the
+        hooks' data); advances ``state``'s feedback counters (not ``sessions``: the loop counts a
+        session once it has used the new reward). Returns the metrics, timings included."""
+        schedule = self.schedule
+        metrics: dict[str, float] = {}
+        started = time.perf_counter()
+        for hook in self.hooks:
+            metrics.update(hook.before_reward_update(self.context(state, buffer)))
+        selecting = time.perf_counter()
+
+        returns = buffer.recent_episode_returns(schedule.reference_episodes)
+        if len(returns):
+            self.teacher.update_reference(mean_episode_return=float(returns.mean()))
+
+        num_queries = min(schedule.queries_per_session, schedule.feedback - state.feedback_used)
+        sampler = self._uniform if first else self.sampler
+        candidates = self._draw_candidates(buffer, num_queries * sampler.candidate_multiplier)
+        index = sampler.select(
+            candidates, num_queries, self.rngs["sampler"], self.reward_model.preference_probabilities, self._labelled_pairs()
+        )
+        labels = self._label(state, candidates.subset(index))
+        training = time.perf_counter()
+
+        state.feedback_used += num_queries
+        state.feedback_labelled += int(np.count_nonzero(~np.isnan(labels)))
+        if self.preferences.num_labelled > 0:
+            arrays = self.preferences.training_arrays(frames=self.reward_model.observes_frames)
+            metrics.update(self.reward_trainer.train(*arrays, batch_size=self.reward_batch_size or num_queries))
+            state.reward_accuracy = float(metrics.get("reward/accuracy", math.nan))
+        for hook in self.hooks:
+            metrics.update(hook.after_reward_update(self.context(state, buffer)))
+        done = time.perf_counter()
+        metrics.update(
+            {
+                # where a session's time goes (hooks = REED's SPR epochs; labelling includes the teacher)
+                "time/hooks_before_s": selecting - started,
+                "time/select_and_label_s": training - selecting,
+                "time/reward_train_s": done - training,
+                "feedback/used": state.feedback_used,
+                "feedback/labelled": state.feedback_labelled,
+                "feedback/session_skipped": float(np.isnan(labels).sum()),
+            }
+        )
+        return metrics
+
+    def relabel_fn(self, state: FeedbackCounters, buffer: ReplayBuffer) -> RewardFunction | None:
+        """The reward function the first hook that has one asks stored data to be relabelled
+        with (None: the reward ensemble's mean)."""
+        context = self.context(state, buffer)
+        return next((fn for hook in self.hooks if (fn := hook.relabel_fn(context)) is not None), None)
+
+    # ------------------------------------------------------------------ pieces
+    def _draw_candidates(self, buffer: ReplayBuffer, count: int) -> SegmentPairs:
+        schedule = self.schedule
+        segments = buffer.sample_segments(2 * count, schedule.segment_length, self.rngs["segments"], schedule.recent_episodes)
+        return SegmentPairs(segments.subset(np.arange(count)), segments.subset(np.arange(count, 2 * count)))
+
+    def _labelled_pairs(self) -> SegmentPairs | None:
+        """Already-labelled queries as pairs (k-center samplers measure distances to them)."""
+        if self.preferences.num_labelled == 0:
+            return None
+        obs_1, act_1, obs_2, act_2, _ = self.preferences.training_arrays()
+
+        def segments(obs: np.ndarray, act: np.ndarray) -> Segments:
+            n, length = obs.shape[:2]
+            return Segments(obs, act, np.zeros((n, length), np.float32), np.zeros(n, np.int64))
+
+        return SegmentPairs(segments(obs_1, act_1), segments(obs_2, act_2))
+
+    def _label(self, state: FeedbackCounters, queries: SegmentPairs) -> np.ndarray:
+        """Labels for ``queries``: stored ones (from before a crash) first, the teacher for the rest.
+
+        A synthetic teacher is asked for the whole session even when some labels are stored, so
+        its random stream advances as in the uninterrupted run; a costly (human) teacher is only
+        asked for the missing ones.
+        """
+        teacher, preferences = self.teacher, self.preferences
+        stored = preferences.session_labels(state.sessions)
+        num_stored = min(len(stored), len(queries))
+        if num_stored == len(queries) and teacher.costly:
+            return stored[: len(queries)].copy()
+        if teacher.costly:
+            missing = queries.subset(np.arange(num_stored, len(queries)))
+            fresh = teacher.label(missing.first.true_rewards, missing.second.true_rewards)
+            labels = np.concatenate([stored[:num_stored], fresh])
+        else:
+            labels = teacher.label(queries.first.true_rewards, queries.second.true_rewards)
+            labels[:num_stored] = stored[:num_stored]
+        if num_stored < len(queries):
+            new = queries.subset(np.arange(num_stored, len(queries)))
+            preferences.append(new, labels[num_stored:], step=state.step, session=state.sessions, teacher=teacher.name)
+        return labels

@@ -1,0 +1,155 @@
+"""The PPO loop (``algo=ppo|prefppo``): its timeline, learning on the toy task, and resume.
+
+The agent's own maths (GAE, the clipped loss, the value-head reset) is tested in
+tests/agents/test_ppo.py; here the loop that composes it with vector envs and the shared
+feedback session.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from reedrl.algorithms.prefppo import PrefPPOLoop, PrefPPOState
+from reedrl.data.preferences import PreferenceDataset
+from reedrl.experiments.presets import feedback_schedule, resolve_config
+from reedrl.experiments.run import build_ppo_components, new_run
+from tests.conftest import kill_once_labelled, run_cli, start_cli
+
+TOY = {"threads": 1, "eval_episodes": 2, "eval_every": 4000}
+
+
+def recorded_toy_run(tmp_path, algo="prefppo", **overrides):
+    config = resolve_config("toy/point-reach", algo=algo, overrides={**TOY, **overrides})
+    parts = build_ppo_components(config, new_run(config, tmp_path), resume=False)
+    state = PrefPPOState()
+    events: list[tuple[str, int]] = []
+    sessions, evaluations = [], []
+
+    def emit(name, s, data):
+        if name == "session":
+            sessions.append(s.step)
+        elif name == "eval":
+            evaluations.append(float(np.mean(data["returns"])))
+
+    loop = PrefPPOLoop(parts, state, emit)
+    for name in ("_entropy_reward", "_score"):
+        original = getattr(loop, name)
+
+        def wrapped(*args, _original=original, _name=name, **kwargs):
+            events.append((_name, state.step))
+            return _original(*args, **kwargs)
+
+        setattr(loop, name, wrapped)
+    reset = parts.agent.reset_value_head
+
+    def reset_value_head():
+        events.append(("reset_value_head", state.step))
+        reset()
+
+    parts.agent.reset_value_head = reset_value_head
+    loop.run()
+    return config, parts, state, events, sessions, evaluations
+
+
+def test_prefppo_timeline_entropy_then_r_hat_sessions_on_rollout_boundaries(tmp_path):
+    config, parts, state, events, sessions, _ = recorded_toy_run(tmp_path, steps=8000, **{"pebble.feedback": 60, "pebble.queries_per_session": 20})
+    rollout = config.prefppo.num_envs * config.ppo.n_steps
+    first, every = feedback_schedule(config)
+    assert (first, every) == (2000, 2000) and rollout == 400
+    entropy = [step for name, step in events if name == "_entropy_reward"]
+    scored = [step for name, step in events if name == "_score"]
+    # every step of the phase on the entropy reward (one call per vector step), r_hat after
+    assert entropy == list(range(0, first, config.prefppo.num_envs))
+    assert min(scored) == first and max(entropy) < first
+    # the first session right after the update of the rollout that reaches the phase's end,
+    # then one every K rounded up to whole rollouts, while feedback remains
+    assert sessions == list(range(first, 8000, every)) == [2000, 4000, 6000]
+    assert [step for name, step in events if name == "reset_value_head"] == [first]
+    assert state.feedback_used == 3 * config.pebble.queries_per_session
+    # the transition store holds every step of every env, the unsupervised phase included
+    assert len(parts.buffer) == 8000 and parts.buffer.num_episodes == 8000 // 50
+
+
+def test_prefppo_with_the_oracle_beats_a_random_policy_on_the_toy_task(tmp_path):
+    *_, evaluations = recorded_toy_run(tmp_path, seed=1)
+    # a random policy scores about -60 (the first evaluations); the goal is 0
+    assert evaluations[-1] > -25, evaluations
+
+
+def test_ppo_on_the_ground_truth_learns_the_toy_task(tmp_path):
+    *_, evaluations = recorded_toy_run(tmp_path, algo="ppo", seed=0, steps=12_000)
+    assert evaluations[-1] > -12, evaluations
+
+
+def test_relabel_rollout_rescores_the_rollout_after_a_session(tmp_path):
+    *_, events, sessions, _ = recorded_toy_run(tmp_path, steps=4400, **{"prefppo.relabel_rollout": True, "pebble.feedback": 40,
+                                                                 "pebble.queries_per_session": 20})
+    # after the session at 4000 (collected rollout 3600-4000): one extra scoring of the rollout
+    assert sessions == [2000, 4000]
+    assert [step for name, step in events if name == "_score"].count(4000) == 2
+
+
+PPO_ARGS = [
+    "--algo", "prefppo", "--steps", "1200", "--no-progress", "--feedback", "20",
+    "--set", "episode_length=50", "--set", "eval_every=600", "--set", "eval_episodes=1", "--set", "checkpoint_every=300",
+    "--set", "prefppo.num_envs=6", "--set", "ppo.n_steps=50", "--set", "prefppo.unsup_steps=300",
+    "--set", "pebble.session_every=300", "--set", "pebble.queries_per_session=10", "--set", "pebble.segment_length=10",
+    "--set", "ppo.hidden_units=32", "--set", "ppo.batch_size=64", "--set", "ppo.n_epochs=2", "--set", "ppo.unsuper_n_epochs=2",
+    "--set", "reward.max_epochs=2", "--set", "reward.hidden_units=32", "--set", "threads=1",
+]
+
+
+def eval_rows(run):
+    with open(run / "eval.csv", newline="") as f:
+        return [(r["step"], r["eval_return"], r["feedback_used"]) for r in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("aux,bonus", [("reed-contrastive", "none"), ("none", "rune")])
+def test_prefppo_on_walker_through_the_cli_resumes_after_sigkill_as_the_uninterrupted_run(tmp_path, aux, bonus):
+    out = tmp_path / "runs"
+    args = [*PPO_ARGS, "--aux", aux, "--bonus", bonus, "--set", "reed.epochs=1", "--set", "reed.batch_size=64"]
+    reference = run_cli("train", "walker-walk", *args, "--out", str(out), "--name", "ref", timeout=600)
+    assert reference.returncode == 0, reference.stderr[-2000:]
+    with open(out / "ref" / "sessions.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in rows] == [300, 600]  # logs sessions like PEBBLE
+    if aux != "none":
+        assert all(np.isfinite(float(r["reed/holdout_top1"])) for r in rows)
+
+    victim = out / "victim"
+    process = start_cli("train", "walker-walk", *args, "--out", str(out), "--name", "victim")
+    kill_once_labelled(process, victim, queries=20)  # without warning, once the second session's labels are on disk
+    assert not (victim / "summary.json").exists()
+    checkpoint = victim / "checkpoints" / (victim / "checkpoints" / "LATEST").read_text().strip()
+    assert torch.load(checkpoint / "state.pt", weights_only=False)["loop"]["feedback_used"] < 20  # labels to reuse
+
+    resumed = run_cli("train", "--resume", str(victim), "--no-progress", timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    got, ref = (json.loads((r / "summary.json").read_text()) for r in (victim, out / "ref"))
+    for key in ("steps", "episodes", "feedback_used", "feedback_labelled", "final_eval_return", "reward_accuracy"):
+        assert got[key] == ref[key], key
+    assert eval_rows(victim) == eval_rows(out / "ref")
+    ref_log, got_log = (PreferenceDataset.open(run / "preferences.log") for run in (out / "ref", victim))
+    assert got_log.num_queries == ref_log.num_queries == 20  # no label asked twice
+    for a, b in zip(got_log.training_arrays(), ref_log.training_arrays(), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--set", "ppo.clip_range=-1"], "ppo.clip_range"),
+    (["--set", "ppo.n_steps=0"], "ppo.n_steps"),
+    (["--set", "prefppo.num_envs=3"], "prefppo.num_envs"),
+    (["--set", "prefppo.vector_env=threads"], "sync, async"),
+    (["--reward-obs", "pixels"], "PEBBLE's only"),
+])
+def test_bad_ppo_config_values_name_their_field(tmp_path, args, needle):
+    result = run_cli("train", "walker-walk", "--algo", "prefppo", *args, "--out", str(tmp_path / "runs"), timeout=60)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("reedrl: error:") and needle in lines[0], result.stderr
+    assert not (tmp_path / "runs").exists()
