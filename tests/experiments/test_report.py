@@ -15,6 +15,7 @@ from reedrl.experiments.report import (
     discover_runs,
     format_feedback,
     method_name,
+    missing_reference_note,
     probe_rank_correlation,
     probe_variance,
     standardised_probe_variance,
@@ -45,7 +46,7 @@ def write_run(root, name, config, returns, steps=STEPS, finished=True, probe=Non
         for i, (step, value) in enumerate(zip(steps, returns, strict=True)):
             writer.writerow([step, i, value, 0.0, success[i], 0, 0, math.nan, 1.0])
     if finished:
-        used = (config.pebble.feedback if config.algo == "pebble" else 0) if feedback_used is None else feedback_used
+        used = (config.pebble.feedback if config.learns_reward else 0) if feedback_used is None else feedback_used
         summary = {"task": config.task, "seed": config.seed, "wall_time_s": 360.0, "device": "cpu", "feedback_used": used}
         (path / "summary.json").write_text(json.dumps(summary))
     if probe is not None:
@@ -66,6 +67,15 @@ def pebble(task="walker-walk", seed=0, feedback=500, teacher="oracle", aux="none
 
 def sac(task="walker-walk", seed=0, **overrides):
     return resolve_config(task, algo="sac", overrides={"seed": seed, **overrides})
+
+
+def prefppo(task="walker-walk", seed=0, feedback=500, teacher="oracle", aux="none", **overrides):
+    return resolve_config(task, algo="prefppo", aux=aux,
+                          overrides={"seed": seed, "pebble.feedback": feedback, "pebble.teacher": teacher, **overrides})
+
+
+def ppo(task="walker-walk", seed=0, **overrides):
+    return resolve_config(task, algo="ppo", overrides={"seed": seed, **overrides})
 
 
 @pytest.fixture(scope="module")
@@ -607,3 +617,153 @@ def test_sac_seeds_are_compared_on_the_one_pebble_field_sac_reads(tmp_path):
     write_run(tmp_path, "budget/sac-0", sac(seed=0), [1.0, 2.0, 3.0])
     write_run(tmp_path, "budget/sac-1", sac(seed=1, **{"pebble.feedback": 50}), [1.0, 2.0, 3.0])
     assert not any("configs differ" in n for n in build_report(tmp_path / "budget").notes)
+
+
+# --------------------------------------------------------------------------- PrefPPO and its PPO reference
+WALKER_PPO = [[50.0, 100.0, 150.0], [150.0, 100.0, 250.0]]  # two seeds
+WALKER_PPO_REF = np.mean(WALKER_PPO, axis=0)  # [100, 100, 200]
+# PrefPPO's two seeds, by hand: Eq. 6 is the mean over the steps of return / reference
+PREFPPO_RETURNS = [[50.0, 80.0, 100.0], [70.0, 60.0, 140.0]]
+PREFPPO_BY_PPO = [(0.5 + 0.8 + 0.5) / 3, (0.7 + 0.6 + 0.7) / 3]  # / [100, 100, 200]
+PREFPPO_BY_SAC = [(0.25 + 0.4 + 0.25) / 3, (0.35 + 0.3 + 0.35) / 3]  # / [200, 200, 400]
+PPO_NOTE = ("no ground-truth PPO runs for task dmc/cheetah-run: normalised returns of the PrefPPO methods for "
+            "dmc/cheetah-run cannot be computed")
+
+
+@pytest.fixture(scope="module")
+def prefppo_dir(tmp_path_factory):
+    """SAC and PEBBLE's methods beside PPO and PrefPPO's on walker; PrefPPO alone on cheetah."""
+    root = tmp_path_factory.mktemp("prefppo-runs")
+    for seed, returns in enumerate(WALKER_SAC):
+        write_run(root, f"walker-sac-s{seed}", sac(seed=seed), returns)
+    # seed 1's num_seed_steps differs: SAC reads it, PPO does not (no note)
+    write_run(root, "walker-ppo-s0", ppo(seed=0), WALKER_PPO[0])
+    write_run(root, "walker-ppo-s1", ppo(seed=1, **{"pebble.num_seed_steps": 2000}), WALKER_PPO[1])
+    for seed, ratio in enumerate([0.5, 0.7]):
+        write_run(root, f"walker-pebble-s{seed}", pebble(seed=seed), ratio * WALKER_REF)
+    write_run(root, "walker-reed-s0", pebble(seed=0, aux="reed-contrastive"), 0.8 * WALKER_REF)
+    write_run(root, "walker-pebble-f50-s0", pebble(seed=0, feedback=50), 0.5 * WALKER_REF)
+    write_run(root, "walker-pebble-mistake-s0", pebble(seed=0, teacher="mistake"), 0.3 * WALKER_REF)
+    for seed, returns in enumerate(PREFPPO_RETURNS):
+        write_run(root, f"walker-prefppo-s{seed}", prefppo(seed=seed), returns)
+        write_run(root, f"walker-prefppo-contrastive-s{seed}", prefppo(seed=seed, aux="reed-contrastive"), 0.9 * WALKER_PPO_REF)
+    write_run(root, "walker-prefppo-distillation-s0", prefppo(seed=0, aux="reed-distillation"), 0.4 * WALKER_PPO_REF)
+    write_run(root, "cheetah-prefppo-s0", prefppo("cheetah-run"), [10.0, 20.0, 30.0])
+    return root
+
+
+@pytest.fixture(scope="module")
+def prefppo_report(prefppo_dir):
+    return build_report(prefppo_dir)
+
+
+def test_ppo_and_prefppo_method_names():
+    assert method_name(ppo().to_dict()) == "PPO"
+    assert method_name(ppo(label="Ground truth PPO").to_dict()) == "Ground truth PPO"
+    assert method_name(prefppo().to_dict()) == "PrefPPO"
+    assert method_name(prefppo(**{"reward.network": "saf"}).to_dict()) == "PrefPPO + SAF"
+    assert method_name(prefppo(aux="reed-distillation").to_dict()) == "PrefPPO + distillation REED"
+    assert method_name(prefppo(aux="reed-contrastive").to_dict()) == "PrefPPO + contrastive REED"
+    assert method_name(prefppo(bonus="rune").to_dict()) == "PrefPPO + RUNE"
+    assert method_name(prefppo(aux="reed-contrastive", bonus="rune").to_dict()) == "PrefPPO + contrastive REED + RUNE"
+    assert method_name(prefppo(label="mine").to_dict()) == "mine"
+
+
+def test_prefppo_is_normalised_by_ppo_in_a_table_of_its_own(prefppo_report):
+    report = prefppo_report
+    assert report.ppo_references["dmc/walker-walk"].mean.tolist() == WALKER_PPO_REF.tolist()
+    table = report.main_prefppo
+    assert table.columns == ["PrefPPO", "PrefPPO + distillation REED", "PrefPPO + contrastive REED"]
+    assert table.rows == [("dmc/cheetah-run", 500), ("dmc/walker-walk", 500)]
+    cell = table.cell(("dmc/walker-walk", 500), "PrefPPO")
+    assert cell.values == pytest.approx(PREFPPO_BY_PPO) and cell.n == 2
+    assert table.text(("dmc/walker-walk", 500), "PrefPPO") == "0.63 (0.05)"
+    assert table.text(("dmc/walker-walk", 500), "PrefPPO + contrastive REED") == "0.90 (0.00)"
+    assert (("dmc/walker-walk", 500), "PrefPPO + contrastive REED") in table.bold
+    assert table.text(("dmc/cheetah-run", 500), "PrefPPO") == "n/a"
+    assert "relative to PPO on the ground-truth reward" in table.caption
+    # PEBBLE's table keeps PEBBLE's methods, normalised by SAC as before
+    assert report.main.columns == ["PEBBLE", "REED (contrastive)"]
+    assert report.main.cell(("dmc/walker-walk", 500), "PEBBLE").values == pytest.approx((0.5, 0.7))
+    assert not any(r[0] == "dmc/cheetah-run" for r in report.main.rows)
+    assert report.missing_references == []  # cheetah's runs are PrefPPO's: SAC is not needed there
+    assert not any("configs differ" in n for n in report.notes)  # PPO does not read pebble.num_seed_steps
+
+
+def test_prefppo_can_be_normalised_by_sac_instead(prefppo_dir):
+    report = build_report(prefppo_dir, prefppo_reference="sac")
+    cell = report.main_prefppo.cell(("dmc/walker-walk", 500), "PrefPPO")
+    assert cell.values == pytest.approx(PREFPPO_BY_SAC)
+    assert "relative to SAC on the ground-truth reward" in report.main_prefppo.caption
+    assert report.missing_references == ["dmc/cheetah-run"] and report.missing_ppo_references == []
+    assert missing_reference_note("dmc/cheetah-run") in report.notes and PPO_NOTE not in report.notes
+    assert report.main.cell(("dmc/walker-walk", 500), "PEBBLE").values == pytest.approx((0.5, 0.7))
+    with pytest.raises(UnknownNameError, match="PrefPPO reference 'td3'; valid choices: ppo, sac"):
+        build_report(prefppo_dir, prefppo_reference="td3")
+
+
+def test_missing_ppo_reference_is_noted_and_strict_makes_it_an_error(prefppo_dir, prefppo_report, tmp_path):
+    assert prefppo_report.missing_ppo_references == ["dmc/cheetah-run"]
+    assert PPO_NOTE in prefppo_report.notes
+    with pytest.raises(ReportError, match="no ground-truth PPO runs for task dmc/cheetah-run"):
+        build_report(prefppo_dir, strict=True)
+    write_report(prefppo_report, tmp_path, figures=False)
+    assert PPO_NOTE in (tmp_path / "normalized_returns_prefppo.md").read_text()
+    text = (tmp_path / "report.md").read_text()
+    assert "## Normalised returns of PrefPPO" in text and PPO_NOTE in text
+    assert "References of PrefPPO (PPO on the ground-truth reward):" in text and "- dmc/cheetah-run: **missing**" in text
+
+
+def test_the_prefppo_table_is_written_only_with_prefppo_runs(report, prefppo_report, tmp_path):
+    assert report.main_prefppo is None and report.ppo_references == {}
+    write_report(report, tmp_path / "pebble", figures=False)
+    assert not list((tmp_path / "pebble").glob("normalized_returns_prefppo.*"))
+    assert "PrefPPO" not in (tmp_path / "pebble" / "report.md").read_text()
+    written = write_report(prefppo_report, tmp_path / "both")  # with the figures: two references, two baselines
+    for suffix in ("md", "csv", "tex"):
+        assert tmp_path / "both" / f"normalized_returns_prefppo.{suffix}" in written
+    with open(tmp_path / "both" / "normalized_returns_prefppo.csv", newline="") as f:
+        rows = {(r["task"], r["method"]): r for r in csv.DictReader(f)}
+    assert float(rows[("dmc/walker-walk", "PrefPPO")]["mean"]) == pytest.approx(np.mean(PREFPPO_BY_PPO))
+    assert {method for _, method in rows} == {"PrefPPO", "PrefPPO + distillation REED", "PrefPPO + contrastive REED"}
+    assert (tmp_path / "both" / "learning_curves.png").stat().st_size > 0
+
+
+def test_prefppo_is_compared_with_prefppo_and_pebble_with_pebble(prefppo_report):
+    estimates, improvement = prefppo_report.aggregates.estimates, prefppo_report.aggregates.improvement
+    condition = ("dmc/walker-walk", 500, "oracle")
+    assert [r for r in improvement.rows if r[:3] == condition] == [(*condition, "PEBBLE"), (*condition, "PrefPPO")]
+    pebble_row, prefppo_row = (*condition, "PEBBLE"), (*condition, "PrefPPO")
+    assert improvement.cell(pebble_row, "PrefPPO + contrastive REED") is None  # not over PEBBLE
+    assert improvement.cell(prefppo_row, "REED (contrastive)") is None
+    # contrastive REED's 0.9 beats both PrefPPO seeds (0.6, 0.67) in every resample
+    assert improvement.text(prefppo_row, "PrefPPO + contrastive REED") == "1.00 [1.00, 1.00]"
+    assert improvement.text(prefppo_row, "PrefPPO + distillation REED") == "n/a"  # one seed
+    mean = estimates.cell((*condition, "Mean"), "PrefPPO")  # the same per-run scores as the table
+    assert (mean.mean, mean.low, mean.high) == pytest.approx((np.mean(PREFPPO_BY_PPO), *PREFPPO_BY_PPO))
+    # cheetah: no PPO reference, nothing to aggregate; a PEBBLE condition without PrefPPO gets no PrefPPO note
+    assert not any(r[0] == "dmc/cheetah-run" for r in estimates.rows)
+    assert not any("no single PrefPPO" in n for n in prefppo_report.notes)
+
+
+def test_final_returns_and_learning_curves_have_ppo_beside_prefppo(prefppo_report):
+    table = prefppo_report.final
+    assert table.columns[:2] == ["SAC", "PPO"]
+    ppo_final = float(np.mean([r[-1] for r in WALKER_PPO]))
+    for feedback in (50, 500):
+        assert table.cell(("dmc/walker-walk", feedback), "PPO").mean == pytest.approx(ppo_final)
+    assert table.cell(("dmc/walker-walk", 500), "PrefPPO").mean == pytest.approx(np.mean([r[-1] for r in PREFPPO_RETURNS]))
+    assert "SAC and PPO (PrefPPO's reference)" in table.caption
+    panels = prefppo_report.learning_curves()
+    walker = [name for name, _ in panels[("dmc/walker-walk", 500)]]
+    assert walker == ["SAC", "PPO", "PEBBLE", "REED (contrastive)", "PrefPPO", "PrefPPO + distillation REED",
+                      "PrefPPO + contrastive REED"]
+    assert dict(panels[("dmc/walker-walk", 500)])["PPO"].mean.tolist() == WALKER_PPO_REF.tolist()
+    assert [name for name, _ in panels[("dmc/walker-walk", 50)]] == ["SAC", "PEBBLE"]  # no PrefPPO: no PPO line
+    assert [name for name, _ in panels[("dmc/cheetah-run", 500)]] == ["PrefPPO"]
+
+
+def test_per_teacher_table_bolds_each_family_apart(prefppo_report):
+    table = prefppo_report.by_teacher
+    bold = {row[2] for row, column in table.bold if row[:2] == ("dmc/walker-walk", 500) and column == "oracle"}
+    assert bold == {"REED (contrastive)", "PrefPPO + contrastive REED"}

@@ -9,10 +9,15 @@ and ``report.md``, :mod:`reedrl.experiments.report_figures` the matplotlib figur
   reedrl versions, whose configs have other fields, still report.
 * Grouping: a *condition* is (task, feedback, teacher); a *method* is the config's ``label`` or
   a name derived from ``algo``/``aux``/``reward`` (:func:`method_name`); seeds are averaged.
-* Reference: the ground-truth SAC runs (``algo=sac`` without ``reward_from``, recognised by
-  config, never by label) of the same task; their mean eval-return curve over seeds is the
-  denominator of the normalised return (paper Eq. 6, :func:`reedrl.metrics.normalized_return`),
-  computed per seed of the learned-reward method at the evaluation steps both curves have.
+* Reference: the ground-truth runs of the same task and agent, recognised by config, never by
+  label: SAC (``algo=sac`` without ``reward_from``) for PEBBLE's methods and reward reuse, PPO
+  (``algo=ppo``) for PrefPPO's (``algo=prefppo``; ``prefppo_reference="sac"`` divides them by
+  SAC instead). The reference's mean eval-return curve over seeds is the denominator of the
+  normalised return (paper Eq. 6, :func:`reedrl.metrics.normalized_return`), computed per seed
+  of the learned-reward method at the evaluation steps both curves have.
+* Families: PrefPPO's methods (every learned run of the method is ``algo=prefppo``) get their
+  own normalised-return table (the paper's PrefPPO appendix tables) and are compared with
+  PrefPPO, PEBBLE's with PEBBLE; the other tables hold both, PPO beside SAC.
 * Feedback: a learned run is grouped under the feedback it spent (``summary.json``'s
   ``feedback_used``); where its schedule could not spend the configured budget
   (``pebble.feedback``, or the ``pebble.feedback_requested`` a preset lowered it from) a note
@@ -25,7 +30,8 @@ and ``report.md``, :mod:`reedrl.experiments.report_figures` the matplotlib figur
   predictions (:func:`probe_rank_correlation`).
 * Aggregates (rliable, :mod:`reedrl.experiments.report_stats`): per condition and method, the
   IQM and mean of the per-run normalised returns with 95% stratified bootstrap intervals, the
-  performance profile, and the probability of improvement over the condition's PEBBLE.
+  performance profile, and the probability of improvement over the condition's PEBBLE (over
+  its PrefPPO for PrefPPO's methods).
 * Reward reuse (paper App. H.2): SAC runs with ``reward_from`` belong to the condition and
   method of their source run (from ``reward_source.json``) and are compared with it.
 """
@@ -63,11 +69,16 @@ SD_DDOF = 1
 TEACHER_ORDER = ("oracle", "mistake", "equal", "skip", "myopic", "noisy")
 """Column order of the paper's labeller tables (App. "State-space Normalized Returns")."""
 
+PREFPPO_METHOD_ORDER = (
+    "PrefPPO", "PrefPPO + SAF", "PrefPPO + distillation REED", "PrefPPO + contrastive REED", "PrefPPO + RUNE",
+)
+"""Column order of the derived PrefPPO method names (the paper's PrefPPO tables: base, + Distill, + Contrast)."""
 METHOD_ORDER = (
     "PEBBLE", "PEBBLE+SAF", "REED (distillation)", "REED (contrastive)",
-    "Image aug. (distillation)", "Image aug. (contrastive)", "PEBBLE+RUNE",
+    "Image aug. (distillation)", "Image aug. (contrastive)", "PEBBLE+RUNE", *PREFPPO_METHOD_ORDER,
 )
-"""Column order of the derived method names (the paper's: base, +SAF, +Distill, +Contrast)."""
+"""Column order of the derived method names (the paper's: base, +SAF, +Distill, +Contrast),
+PEBBLE's then PrefPPO's; other names (labels) follow, alphabetically."""
 
 _DERIVED_AUX = {
     "reed-distillation": "REED (distillation)",
@@ -75,16 +86,36 @@ _DERIVED_AUX = {
     "image-aug-distillation": "Image aug. (distillation)",
     "image-aug-contrastive": "Image aug. (contrastive)",
 }
+_PREFPPO_AUX = {
+    "reed-distillation": "distillation REED",
+    "reed-contrastive": "contrastive REED",
+    "image-aug-distillation": "distillation image aug.",
+    "image-aug-contrastive": "contrastive image aug.",
+}
 PIXELS_SUFFIX = " [pixels]"
 REFERENCE_METHOD = "SAC"
+PPO_REFERENCE_METHOD = "PPO"
+REFERENCE_ALGOS = {"sac": REFERENCE_METHOD, "ppo": PPO_REFERENCE_METHOD}
+"""The ground-truth algorithms a normalised return can divide by, and their method names."""
+PREFPPO_REFERENCES = ("ppo", "sac")
+"""``build_report(prefppo_reference=...)``: PrefPPO's methods are normalised by PPO (the same
+agent, the paper's PrefPPO tables; the default) or by SAC (as PEBBLE's)."""
 
 # Config fields allowed to differ between the seeds of one method (anything else is noted).
 _FREE_FIELDS = ("seed", "device", "threads", "label", "reward_from")
-# SAC (reference and reuse) never reads these, so presets may leave different values there...
-_SAC_FREE_PREFIXES = ("pebble.", "reward.", "reed.", "aux", "rune.")
+# Per algorithm, the fields its loop never reads, so presets may leave different values there:
+# SAC (reference and reuse) has no preference schedule nor reward model of its own; SAC-based
+# runs never read the PPO sections, nor PPO-based ones SAC's; algo=ppo reads prefppo.* but for
+# the preference phase (reedrl.algorithms.config.PrefPPOConfig)...
+_UNREAD_PREFIXES = {
+    "sac": ("pebble.", "reward.", "reed.", "aux", "rune.", "ppo.", "prefppo."),
+    "pebble": ("ppo.", "prefppo."),
+    "ppo": ("sac.", "pebble.", "reward.", "reed.", "aux", "rune.", "prefppo.unsup_steps", "prefppo.relabel_rollout"),
+    "prefppo": ("sac.",),
+}
 # ...but for these: the SAC loop acts uniformly at random for its first num_seed_steps steps
 # and only then starts updating (reedrl.algorithms.pebble), whatever the algo.
-_SAC_READ_FIELDS = ("pebble.num_seed_steps",)
+_READ_FIELDS = {"sac": ("pebble.num_seed_steps",)}
 
 
 # --------------------------------------------------------------------------- runs
@@ -99,7 +130,8 @@ class Run:
     task: str
     seed: int
     kind: str
-    """``reference`` (SAC on the ground truth), ``learned`` (PEBBLE and friends) or ``reuse``."""
+    """``reference`` (SAC or PPO on the ground truth), ``learned`` (PEBBLE, PrefPPO and friends)
+    or ``reuse``."""
     method: str
     feedback: int | None
     teacher: str | None
@@ -135,6 +167,11 @@ class Run:
     def is_metaworld(self) -> bool:
         return self.task.startswith("metaworld/")
 
+    @property
+    def algo(self) -> str:
+        """The config's ``algo``: ``sac``, ``pebble``, ``ppo`` or ``prefppo``."""
+        return str(self.config.get("algo"))
+
 
 class _Skip(Exception):
     """A run that cannot be used; the message says why (it goes into the report's notes)."""
@@ -147,18 +184,25 @@ def method_name(config: dict[str, Any], source_config: dict[str, Any] | None = N
     run's config is ``source_config``); ``pebble`` -> "PEBBLE", "PEBBLE+SAF" (``reward.network``
     saf without aux), "REED (distillation|contrastive)", "Image aug. (distillation|contrastive)";
     the RUNE bonus (``bonus=rune``) appends "+RUNE", a reward model on pixels (``reward.obs``)
-    " [pixels]".
+    " [pixels]". ``ppo`` -> "PPO"; ``prefppo`` -> "PrefPPO", "PrefPPO + SAF", "PrefPPO +
+    distillation REED", "PrefPPO + contrastive REED" (the paper's PrefPPO tables), the RUNE
+    bonus appending " + RUNE" ("PrefPPO + RUNE").
     """
     label = config.get("label") or ""
     if label:
         return str(label)
-    if config.get("algo") == "sac":
+    algo = config.get("algo")
+    if algo == "sac":
         if config.get("reward_from") is None:
             return REFERENCE_METHOD
         source = method_name(source_config) if source_config is not None else "?"
         return f"SAC (reused {source})"
+    if algo == "ppo":
+        return PPO_REFERENCE_METHOD
     reward = config.get("reward") or {}
     aux = config.get("aux", "none")
+    if algo == "prefppo":
+        return _prefppo_method_name(config, reward, aux)
     if aux in _DERIVED_AUX:
         name = _DERIVED_AUX[aux]
     elif aux == "none":
@@ -170,6 +214,23 @@ def method_name(config: dict[str, Any], source_config: dict[str, Any] | None = N
     if reward.get("obs") == "pixels":
         name += PIXELS_SUFFIX
     return name
+
+
+def _prefppo_method_name(config: dict[str, Any], reward: dict[str, Any], aux: str) -> str:
+    """PrefPPO's names: "PrefPPO" and each addition after " + ", as the paper's PrefPPO tables."""
+    parts = ["PrefPPO"]
+    if aux in _PREFPPO_AUX:
+        parts.append(_PREFPPO_AUX[aux])
+    elif aux == "none":
+        if reward.get("network", "base") == "saf":
+            parts.append("SAF")
+    else:
+        parts.append(str(aux))
+    if config.get("bonus", "none") == "rune":
+        parts.append("RUNE")
+    name = " + ".join(parts)
+    # prefppo refuses pixel rewards today; a config from a reedrl that allows them still names itself
+    return name + PIXELS_SUFFIX if reward.get("obs") == "pixels" else name
 
 
 def _read_json(path: Path) -> Any:
@@ -304,12 +365,12 @@ def load_run(path: Path, root: Path) -> Run:
     meta = _read_json(path / CONFIG_FILE)
     config = meta["config"]
     task, algo = config.get("task"), config.get("algo")
-    if not isinstance(task, str) or algo not in ("sac", "pebble"):
+    if not isinstance(task, str) or algo not in ("sac", "pebble", "ppo", "prefppo"):
         raise _Skip(f"config.json has no usable task/algo (task={task!r}, algo={algo!r})")
     pebble = config.get("pebble") or {}
     source_method = source_path = None
     feedback, teacher = pebble.get("feedback"), pebble.get("teacher")
-    if algo == "sac" and config.get("reward_from") is None:
+    if algo == "ppo" or (algo == "sac" and config.get("reward_from") is None):
         kind, feedback, teacher = "reference", None, None
         method = method_name(config)
     elif algo == "sac":
@@ -494,13 +555,17 @@ def _config_differences(runs: list[Run]) -> list[str]:
     for run in runs:
         groups[(run.condition, run.method, run.kind)].append(run)
     notes = []
-    for (condition, method, kind), members in groups.items():
+    for (condition, method, _kind), members in groups.items():
         flats = [_flatten(r.config) for r in members]
         keys = set().union(*flats)
+        # seeds of one method share the algo but for a label given to two algos: then every
+        # field is compared, since one of them reads it
+        algos = {r.algo for r in members}
+        algo = next(iter(algos)) if len(algos) == 1 else None
+        unread, read = _UNREAD_PREFIXES.get(algo or "", ()), _READ_FIELDS.get(algo or "", ())
         compared = [
             key for key in keys
-            if key not in _FREE_FIELDS
-            and not (kind != "learned" and key.startswith(_SAC_FREE_PREFIXES) and key not in _SAC_READ_FIELDS)
+            if key not in _FREE_FIELDS and not (key.startswith(unread) and key not in read)
         ]
         # A field that some configs lack was added by a later reedrl: listed apart when the
         # configs that have it agree, since the older runs used whatever that version did.
@@ -604,8 +669,47 @@ def format_feedback(feedback: int | None) -> str:
     return f"{feedback / 1000:g}k" if feedback >= 1000 else str(feedback)
 
 
-def missing_reference_note(task: str) -> str:
-    return f"no ground-truth SAC runs for task {task}: normalised returns for {task} cannot be computed"
+def missing_reference_note(task: str, reference: str = REFERENCE_METHOD) -> str:
+    """The note on a task without its ``reference`` (SAC or PPO) runs on the ground truth."""
+    if reference == REFERENCE_METHOD:
+        return f"no ground-truth SAC runs for task {task}: normalised returns for {task} cannot be computed"
+    return (
+        f"no ground-truth {reference} runs for task {task}: normalised returns of the PrefPPO methods for {task} "
+        "cannot be computed"
+    )
+
+
+MISSING_REFERENCE_PREFIX = "no ground-truth "
+"""How every :func:`missing_reference_note` begins (report.md lists them first)."""
+
+
+def reference_algo(run: Run, prefppo_reference: str = "ppo") -> str:
+    """The ground-truth algorithm (``sac``/``ppo``) whose runs normalise ``run``: PPO, the same
+    agent, for PrefPPO (unless ``prefppo_reference`` is ``sac``), SAC for everything else (PEBBLE's
+    methods, and the reuse runs, whose policy is SAC's)."""
+    return prefppo_reference if run.algo == "prefppo" else "sac"
+
+
+def prefppo_methods(runs: Iterable[Run]) -> set[str]:
+    """The learned methods of PrefPPO's family: those whose runs are all ``algo=prefppo``."""
+    algos: dict[str, set[str]] = defaultdict(set)
+    for run in runs:
+        if run.kind == "learned":
+            algos[run.method].add(run.algo)
+    return {method for method, found in algos.items() if found == {"prefppo"}}
+
+
+def _mixed_family_notes(runs: list[Run]) -> list[str]:
+    """A label given to PEBBLE and PrefPPO runs alike: one method of two agents (reported with
+    PEBBLE's methods, each run normalised by its own agent's reference)."""
+    algos: dict[str, set[str]] = defaultdict(set)
+    for run in runs:
+        if run.kind == "learned":
+            algos[run.method].add(run.algo)
+    return [
+        f"{method}: its runs are PEBBLE and PrefPPO runs (one label, two agents); reported with PEBBLE's methods"
+        for method, found in sorted(algos.items()) if len(found) > 1
+    ]
 
 
 def _ordered(names: Iterable[str], order: Sequence[str]) -> list[str]:
@@ -670,28 +774,31 @@ class Table:
 
 
 def _learned_scores(
-    runs: list[Run], references: dict[str, Curve], problems: list[str], from_step: int = 0
+    runs: list[Run], references: dict[str, dict[str, Curve]], problems: list[str], from_step: int = 0,
+    prefppo_reference: str = "ppo",
 ) -> dict[tuple, Cell]:
     """Normalised return Cell per (task, feedback, teacher, method) of learned and reuse runs,
-    over the evaluation steps >= ``from_step`` that the run and its reference share."""
+    over the evaluation steps >= ``from_step`` that the run and its reference share.
+    ``references``: per ground-truth algo (``sac``, ``ppo``), its mean curve per task; each run
+    is divided by its :func:`reference_algo`'s (a run without one is left out: noted already)."""
     groups: dict[tuple, list[Run]] = defaultdict(list)
     for run in runs:
         if run.kind != "reference":
             groups[(*run.condition, run.method)].append(run)
     scores = {}
     for key, members in groups.items():
-        reference = references.get(key[0])
-        if reference is None:
-            scores[key] = Cell.unavailable(len(members))
-            continue
         values = []
         for run in members:
+            algo = reference_algo(run, prefppo_reference)
+            reference = references.get(algo, {}).get(run.task)
+            if reference is None:
+                continue
             common, run_index, ref_index = np.intersect1d(run.steps, reference.steps, return_indices=True)
             late = common >= from_step
             common, run_index, ref_index = common[late], run_index[late], ref_index[late]
             if common.size == 0:
                 problems.append(
-                    f"{run.name}: no evaluation step in common with the SAC reference of {run.task} "
+                    f"{run.name}: no evaluation step in common with the {REFERENCE_ALGOS[algo]} reference of {run.task} "
                     f"(run steps {_span(run.steps)}, reference steps {_span(reference.steps)}); left out"
                 )
                 continue
@@ -709,18 +816,23 @@ def _span(steps: np.ndarray) -> str:
     return f"{steps[0]}..{steps[-1]}" if steps.size else "none in common between its seeds"
 
 
-def main_table(scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable[str] = (), from_step: int = 0) -> Table:
+def main_table(
+    scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable[str] = (), from_step: int = 0,
+    include: Iterable[str] | None = None, reference: str = REFERENCE_METHOD, title: str = "Normalised returns",
+) -> Table:
     """Paper Table 1: rows (task, feedback), one column per learned-reward method (but those in
-    ``exclude``: the reuse runs), best in bold, and a Mean row over the rows (for the methods
-    with a value in every row)."""
+    ``exclude``: the reuse runs, PrefPPO's methods; only those in ``include`` when given: the
+    PrefPPO table), best in bold, and a Mean row over the rows (for the methods with a value in
+    every row). ``reference`` names the normalising method in the caption."""
     exclude = set(exclude)
-    keys = [k for k in scores if k[2] == teacher and k[3] not in exclude]
+    included = None if include is None else set(include)
+    keys = [k for k in scores if k[2] == teacher and k[3] not in exclude and (included is None or k[3] in included)]
     table = Table(
-        title="Normalised returns", row_fields=("task", "feedback"), column_field="method",
+        title=title, row_fields=("task", "feedback"), column_field="method",
         fixed={"teacher": teacher or ""},
         caption=(
             f"Mean (s.d.) over seeds of the normalised return (paper Eq. 6) with the {teacher} teacher, "
-            "relative to SAC on the ground-truth reward of the same task"
+            f"relative to {reference} on the ground-truth reward of the same task"
             + (f", over the evaluation steps from {from_step}" if from_step else "")
             + ". The best result of each row is in bold."
         ),
@@ -747,24 +859,31 @@ def main_table(scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable
 
 def final_return_table(runs: list[Run], teacher: str | None) -> Table:
     """Mean (s.d.) over seeds of the last evaluation's return, rows (task, feedback), one column
-    per method with SAC on the ground truth in every row of its task. Unlike Eq. 6 it does not
-    divide by the reference at early steps, where short runs' SAC returns are near zero."""
+    per method with SAC (and PPO, PrefPPO's reference) on the ground truth in every row of its
+    task, SAC then PPO first. Unlike Eq. 6 it does not divide by the reference at early steps,
+    where short runs' SAC returns are near zero."""
     groups: dict[tuple, list[float]] = defaultdict(list)
+    ppo = False
     for run in runs:
         if run.returns.size and (run.kind == "reference" or (run.kind == "learned" and run.teacher == teacher)):
             groups[(run.task, run.feedback, run.method)].append(float(run.returns[-1]))
+            ppo |= run.kind == "reference" and run.algo == "ppo"
+    trained = (
+        "SAC and PPO (PrefPPO's reference) are trained on the ground-truth reward (the same runs in every row of their task)"
+        if ppo else "SAC is trained on the ground-truth reward (the same runs in every row of its task)"
+    )
     table = Table(
         title="Final returns", row_fields=("task", "feedback"), column_field="method", fixed={"teacher": teacher or ""},
         number_format=".0f",
         caption=(
-            f"Mean (s.d.) over seeds of the ground-truth return at the last evaluation, {teacher} teacher; SAC is "
-            "trained on the ground-truth reward (the same runs in every row of its task). The best of each row is in bold."
+            f"Mean (s.d.) over seeds of the ground-truth return at the last evaluation, {teacher} teacher; {trained}. "
+            "The best of each row is in bold."
         ),
     )
     learned_rows = {(task, feedback) for task, feedback, _ in groups if feedback is not None}
     reference_tasks = {task for task, feedback, _ in groups if feedback is None}
     table.rows = sorted(learned_rows | {(t, None) for t in reference_tasks if not any(r[0] == t for r in learned_rows)}, key=_row_key)
-    reference_methods = _ordered({m for _, f, m in groups if f is None}, METHOD_ORDER)
+    reference_methods = _ordered({m for _, f, m in groups if f is None}, tuple(REFERENCE_ALGOS.values()))
     table.columns = reference_methods + _ordered({m for _, f, m in groups if f is not None}, METHOD_ORDER)
     for (task, feedback, method), values in groups.items():
         rows = [r for r in table.rows if r[0] == task] if feedback is None else [(task, feedback)]
@@ -774,11 +893,14 @@ def final_return_table(runs: list[Run], teacher: str | None) -> Table:
     return table
 
 
-def teacher_table(scores: dict[tuple, Cell], teachers: list[str], exclude: Iterable[str] = ()) -> Table:
+def teacher_table(
+    scores: dict[tuple, Cell], teachers: list[str], exclude: Iterable[str] = (), apart: Iterable[str] = ()
+) -> Table:
     """The paper's labeller comparison (App. "State-space Normalized Returns"): rows (task,
     feedback, method), one column per teacher and their Mean; the best method of each
-    (task, feedback) block and teacher is in bold. Methods in ``exclude`` are left out."""
-    exclude = set(exclude)
+    (task, feedback) block and teacher is in bold. Methods in ``exclude`` are left out; those in
+    ``apart`` (PrefPPO's, normalised by another reference) are bolded among themselves."""
+    exclude, apart = set(exclude), set(apart)
     keys = [k for k in scores if k[2] is not None and k[3] not in exclude]
     table = Table(
         title="Normalised returns per teacher", row_fields=("task", "feedback", "method"), column_field="teacher",
@@ -798,7 +920,7 @@ def teacher_table(scores: dict[tuple, Cell], teachers: list[str], exclude: Itera
             table.cells[(row, "Mean")] = Cell(float(np.mean([c.mean for c in cells])), math.nan, len(cells), summary=True)
     blocks: dict[tuple, list[tuple]] = defaultdict(list)
     for row in table.rows:
-        blocks[row[:2]].append(row)
+        blocks[(*row[:2], row[2] in apart)].append(row)
     table.mark_best([(row, column) for row in rows] for rows in blocks.values() for column in table.columns)
     return table
 
@@ -846,20 +968,25 @@ def stability_table(runs: list[Run]) -> Table | None:
 
 
 BASELINE_METHOD = "PEBBLE"
+PREFPPO_BASELINE_METHOD = "PrefPPO"
+BASELINES = {"pebble": BASELINE_METHOD, "prefppo": PREFPPO_BASELINE_METHOD}
+"""Per family (the learned runs' ``algo``), the method the probability of improvement compares with."""
 
 
-def baseline_methods(runs: list[Run]) -> dict[tuple, str]:
-    """Per condition, the method the probability of improvement compares with: the one named
-    PEBBLE, else the only labelled method whose config is plain PEBBLE (no auxiliary task, base
-    reward network on state, no bonus). A condition with none, or several, has no baseline."""
+def baseline_methods(runs: list[Run], family: str = "pebble") -> dict[tuple, str]:
+    """Per condition, the method the probability of improvement of ``family``'s methods
+    (``pebble``, ``prefppo``) compares with: the one named PEBBLE (PrefPPO), else the only
+    labelled method whose config is plain PEBBLE (PrefPPO: no auxiliary task, base reward network
+    on state, no bonus). A condition with none, or several, has no baseline."""
+    name = BASELINES[family]
     found: dict[tuple, set[str]] = defaultdict(set)
     for run in runs:
-        if run.kind == "learned" and method_name({**run.config, "label": ""}) == BASELINE_METHOD:
+        if run.kind == "learned" and run.algo == family and method_name({**run.config, "label": ""}) == name:
             found[run.condition].add(run.method)
     out = {}
     for condition, methods in found.items():
-        if BASELINE_METHOD in methods:
-            out[condition] = BASELINE_METHOD
+        if name in methods:
+            out[condition] = name
         elif len(methods) == 1:
             out[condition] = next(iter(methods))
     return out
@@ -872,19 +999,26 @@ class Aggregates:
     estimates: Table
     """IQM and mean with 95% intervals: rows (task, feedback, teacher, statistic)."""
     improvement: Table
-    """P(method > baseline) with 95% intervals: rows (task, feedback, teacher, baseline)."""
+    """P(method > baseline) with 95% intervals: rows (task, feedback, teacher, baseline), a
+    PEBBLE row with PEBBLE's methods and a PrefPPO row with PrefPPO's."""
     profiles: dict[tuple, dict[str, Profile]]
     """Per condition, each method's performance profile."""
     without_baseline: list[tuple] = field(default_factory=list)
-    """Conditions with no (or no single) PEBBLE run to compare with: no improvement row."""
+    """(task, feedback, teacher, baseline name): conditions whose PEBBLE (PrefPPO) methods have no,
+    or no single, PEBBLE (PrefPPO) method to compare with: no improvement row for them."""
 
 
-def aggregate_tables(scores: dict[tuple, Cell], runs: list[Run], exclude: Iterable[str] = ()) -> Aggregates | None:
+def aggregate_tables(
+    scores: dict[tuple, Cell], runs: list[Run], exclude: Iterable[str] = (), prefppo_reference: str = "ppo"
+) -> Aggregates | None:
     """IQM and mean with stratified bootstrap intervals, performance profiles and the
-    probability of improvement over the condition's baseline (:func:`baseline_methods`), from
-    the per-seed normalised returns in ``scores`` (their ``values``). Methods in ``exclude``
-    (the reuse runs) are left out; so are cells without values (no reference)."""
+    probability of improvement over the condition's baseline (:func:`baseline_methods`: PEBBLE
+    for PEBBLE's methods, PrefPPO for PrefPPO's, :func:`prefppo_methods`), from the per-seed
+    normalised returns in ``scores`` (their ``values``). Methods in ``exclude`` (the reuse runs)
+    are left out; so are cells without values (no reference). ``prefppo_reference`` (what
+    PrefPPO's scores were divided by) goes into the captions."""
     exclude = set(exclude)
+    prefppo = prefppo_methods(runs)
     per_condition: dict[tuple, dict[str, np.ndarray]] = defaultdict(dict)
     for (task, feedback, teacher, method), cell in scores.items():
         if method not in exclude and cell.values:
@@ -894,27 +1028,33 @@ def aggregate_tables(scores: dict[tuple, Cell], runs: list[Run], exclude: Iterab
     conditions = sorted(per_condition, key=lambda c: (_row_key(c[:2]), _teacher_key(c[2])))
     columns = _ordered((m for methods in per_condition.values() for m in methods), METHOD_ORDER)
     reps, profile_reps = report_stats.BOOTSTRAP_REPS, report_stats.PROFILE_REPS
+    has_prefppo = any(m in prefppo for m in columns)
+    normalised = (
+        f" PrefPPO's methods are normalised by {REFERENCE_ALGOS[prefppo_reference]} on the ground truth, PEBBLE's by SAC."
+        if has_prefppo else ""
+    )
     estimates = Table(
         title="Aggregate normalised returns", row_fields=("task", "feedback", "teacher", "statistic"),
         column_field="method", intervals=True,
         caption=(
             "Interquartile mean (IQM: the mean of the middle 50% of the runs) and mean of the per-run normalised "
             f"returns (paper Eq. 6) with 95% stratified bootstrap confidence intervals ({reps} resamples of the seeds, "
-            "percentile method; rliable, Agarwal et al. 2021). [n/a]: a single seed."
+            f"percentile method; rliable, Agarwal et al. 2021). [n/a]: a single seed.{normalised}"
         ),
     )
+    baseline_text = "(PEBBLE; PrefPPO for PrefPPO's methods)" if has_prefppo else "(PEBBLE)"
     improvement = Table(
         title="Probability of improvement", row_fields=("task", "feedback", "teacher", "baseline"),
         column_field="method", intervals=True,
         caption=(
-            "Probability that a run of the method has a higher normalised return than a run of the baseline (PEBBLE) "
+            f"Probability that a run of the method has a higher normalised return than a run of the baseline {baseline_text} "
             f"of the same condition, with its 95% bootstrap confidence interval ({reps} resamples of each method's seeds; "
             "rliable). 0.5: no difference by rank; an interval containing 0.5 cannot tell the two apart. n/a: the "
             "baseline itself, or fewer than two seeds."
         ),
     )
     estimates.columns = improvement.columns = columns
-    baselines = baseline_methods(runs)
+    baselines = {family: baseline_methods(runs, family) for family in BASELINES}
     profiles: dict[tuple, dict[str, Profile]] = {}
     without_baseline: list[tuple] = []
     for condition in conditions:
@@ -929,18 +1069,23 @@ def aggregate_tables(scores: dict[tuple, Cell], runs: list[Run], exclude: Iterab
             for statistic, interval in report_stats.interval_estimates(values, key, reps).items():
                 estimates.cells[((*condition, statistic), method)] = Cell.estimate(interval, values.size)
             profiles[condition][method] = report_stats.performance_profile(values, taus, key, profile_reps)
-        baseline = baselines.get(condition)
-        if baseline is None or baseline not in methods:
-            without_baseline.append(condition)
-            continue
-        row = (*condition, baseline)
-        improvement.rows.append(row)
-        for method, values in methods.items():
-            if method == baseline or values.size < 2 or methods[baseline].size < 2:
-                improvement.cells[(row, method)] = Cell.unavailable(values.size, interval=True)
+        for family, name in BASELINES.items():
+            # each family against its own baseline: their scores have different references
+            members = {m: v for m, v in methods.items() if (m in prefppo) == (family == "prefppo")}
+            if not members:
                 continue
-            interval = report_stats.probability_of_improvement(values, methods[baseline], (*condition, method, baseline), reps)
-            improvement.cells[(row, method)] = Cell.estimate(interval, values.size)
+            baseline = baselines[family].get(condition)
+            if baseline is None or baseline not in members:
+                without_baseline.append((*condition, name))
+                continue
+            row = (*condition, baseline)
+            improvement.rows.append(row)
+            for method, values in members.items():
+                if method == baseline or values.size < 2 or members[baseline].size < 2:
+                    improvement.cells[(row, method)] = Cell.unavailable(values.size, interval=True)
+                    continue
+                interval = report_stats.probability_of_improvement(values, members[baseline], (*condition, method, baseline), reps)
+                improvement.cells[(row, method)] = Cell.estimate(interval, values.size)
     return Aggregates(estimates, improvement, profiles, without_baseline)
 
 
@@ -986,16 +1131,27 @@ class Report:
     """The teacher of the main table and the learning curves."""
     teachers: list[str]
     references: dict[str, Curve]
+    """Per task, the mean curve of SAC on the ground truth."""
     missing_references: list[str]
+    """Tasks whose runs are normalised by SAC but have no SAC runs."""
     scores: dict[tuple, Cell]
     """Normalised return per (task, feedback, teacher, method)."""
     main: Table
+    """The normalised returns of PEBBLE's methods (all but PrefPPO's)."""
     final: Table
     by_teacher: Table | None
     stability: Table | None
     reuse: Table | None
     aggregates: Aggregates | None = None
     """The rliable statistics (None without normalised returns)."""
+    ppo_references: dict[str, Curve] = field(default_factory=dict)
+    """Per task, the mean curve of PPO on the ground truth (PrefPPO's reference)."""
+    missing_ppo_references: list[str] = field(default_factory=list)
+    """Tasks with PrefPPO runs normalised by PPO but no PPO runs."""
+    main_prefppo: Table | None = None
+    """The normalised returns of PrefPPO's methods (None without PrefPPO runs)."""
+    prefppo_reference: str = "ppo"
+    """What PrefPPO's methods are normalised by: ``ppo`` or ``sac``."""
 
     def method_names(self) -> list[str]:
         """Every method but the reference, in the tables' column order (reuse methods last)."""
@@ -1006,22 +1162,28 @@ class Report:
         return [r for r in self.runs if all(getattr(r, k) == v for k, v in criteria.items())]
 
     def learning_curves(self) -> dict[tuple[str, int | None], list[tuple[str, Curve]]]:
-        """Per (task, feedback) panel of the main teacher: (method, curve) lines, SAC first.
+        """Per (task, feedback) panel of the main teacher: (method, curve) lines, SAC first,
+        then PPO where the panel has PrefPPO's methods.
 
-        MetaWorld panels hold success rates, the others eval returns. A task with only SAC
-        runs has one panel, ``(task, None)``.
+        MetaWorld panels hold success rates, the others eval returns. A task with only
+        ground-truth runs has one panel, ``(task, None)``, with SAC and PPO.
         """
         panels: dict[tuple, list[tuple[str, Curve]]] = {}
         learned = [r for r in self.runs if r.kind == "learned" and r.teacher == self.teacher]
         keys = {(r.task, r.feedback) for r in learned}
-        keys |= {(task, None) for task in self.references if not any(k[0] == task for k in keys)}
+        reference_tasks = {*self.references, *self.ppo_references}
+        keys |= {(task, None) for task in reference_tasks if not any(k[0] == task for k in keys)}
         for task, feedback in sorted(keys, key=_row_key):
             metric = "success" if task.startswith("metaworld/") else "returns"
             lines = []
-            reference = self.runs_where(task=task, kind="reference")
-            if reference:
-                lines.append((reference[0].method, mean_curve(reference, metric)))
             here = [r for r in learned if r.task == task and r.feedback == feedback]
+            for algo in REFERENCE_ALGOS:
+                # PPO is PrefPPO's reference: drawn beside PrefPPO runs (or alone), SAC as ever
+                if algo == "ppo" and here and not any(r.algo == "prefppo" for r in here):
+                    continue
+                reference = self.runs_where(task=task, kind="reference", algo=algo)
+                if reference:
+                    lines.append((reference[0].method, mean_curve(reference, metric)))
             for method in _ordered((r.method for r in here), METHOD_ORDER):
                 lines.append((method, mean_curve([r for r in here if r.method == method], metric)))
             panels[(task, feedback)] = lines
@@ -1035,7 +1197,7 @@ class Report:
             task = condition[0]
             metric = "success" if task.startswith("metaworld/") else "returns"
             lines = []
-            reference = self.runs_where(task=task, kind="reference")
+            reference = self.runs_where(task=task, kind="reference", algo="sac")  # reuse trains SAC
             if reference:
                 lines.append((reference[0].method, mean_curve(reference, metric)))
             here = [r for r in reuse if r.condition == condition]
@@ -1050,23 +1212,34 @@ class Report:
 
 
 def build_report(
-    root: Path, teacher: str | None = None, strict: bool = False, include_unfinished: bool = False, from_step: int = 0
+    root: Path, teacher: str | None = None, strict: bool = False, include_unfinished: bool = False, from_step: int = 0,
+    prefppo_reference: str = "ppo",
 ) -> Report:
     """Discover the runs under ``root`` and compute every table.
 
     ``teacher``: the main table's teacher (default: oracle when present, else the most common).
     ``strict``: a missing reference or a run that cannot be normalised raises ReportError
-    instead of being noted.
+    instead of being noted. ``prefppo_reference``: ``ppo`` (default) normalises PrefPPO's methods
+    by PPO on the ground truth of the same task, ``sac`` by SAC (PEBBLE's are always by SAC).
     """
+    if prefppo_reference not in PREFPPO_REFERENCES:
+        raise UnknownNameError("PrefPPO reference", prefppo_reference, PREFPPO_REFERENCES)
     runs, notes = discover_runs(Path(root), include_unfinished)
-    references = {task: mean_curve(ref) for task, ref in _by(runs, "task", kind="reference").items()}
-    normalised_tasks = sorted({r.task for r in runs if r.kind != "reference"}, key=task_key)
-    missing = [task for task in normalised_tasks if task not in references]
-    problems = [missing_reference_note(task) for task in missing]
-    scores = _learned_scores(runs, references, problems, from_step)
+    curves = {
+        algo: {task: mean_curve(ref) for task, ref in _by(runs, "task", kind="reference", algo=algo).items()}
+        for algo in REFERENCE_ALGOS
+    }
+    references, ppo_references = curves["sac"], curves["ppo"]
+    missing: dict[str, list[str]] = {}
+    problems = []
+    for algo, name in REFERENCE_ALGOS.items():
+        normalised_tasks = {r.task for r in runs if r.kind != "reference" and reference_algo(r, prefppo_reference) == algo}
+        missing[algo] = [task for task in sorted(normalised_tasks, key=task_key) if task not in curves[algo]]
+        problems += [missing_reference_note(task, name) for task in missing[algo]]
+    scores = _learned_scores(runs, curves, problems, from_step, prefppo_reference)
     if strict and problems:
         raise ReportError("; ".join(problems))
-    notes = problems + notes
+    notes = problems + notes + _mixed_family_notes(runs)
 
     teacher_counts = Counter(r.teacher for r in runs if r.kind == "learned")
     teachers = sorted(teacher_counts, key=_teacher_key)
@@ -1075,21 +1248,29 @@ def build_report(
     elif teacher not in teacher_counts:
         raise UnknownNameError("teacher (among the runs)", teacher, [t for t in teachers if t is not None])
     if not teacher_counts:
-        notes.append("no learned-reward runs: only the ground-truth SAC curves are reported")
+        ground_truth = " and ".join(name for algo, name in REFERENCE_ALGOS.items() if curves[algo]) or "SAC"
+        notes.append(f"no learned-reward runs: only the ground-truth {ground_truth} curves are reported")
     reused = {r.method for r in runs if r.kind == "reuse"}
-    for task, curve in references.items():
-        if curve.steps.size == 0:
-            notes.append(f"the SAC reference runs of {task} have no evaluation step in common")
-    aggregates = aggregate_tables(scores, runs, reused)
-    for condition in aggregates.without_baseline if aggregates is not None else []:
-        notes.append(f"probability of improvement: no single {BASELINE_METHOD} method on {describe_condition(condition)} to compare with")
+    for algo, name in REFERENCE_ALGOS.items():
+        for task, curve in curves[algo].items():
+            if curve.steps.size == 0:
+                notes.append(f"the {name} reference runs of {task} have no evaluation step in common")
+    aggregates = aggregate_tables(scores, runs, reused, prefppo_reference)
+    for *condition, baseline in aggregates.without_baseline if aggregates is not None else []:
+        notes.append(f"probability of improvement: no single {baseline} method on {describe_condition(tuple(condition))} to compare with")
+    prefppo = prefppo_methods(runs)
+    main_prefppo = None
+    if prefppo:
+        main_prefppo = main_table(scores, teacher, reused, from_step, include=prefppo,
+                                  reference=REFERENCE_ALGOS[prefppo_reference], title="Normalised returns of PrefPPO")
     return Report(
         root=Path(root), runs=runs, notes=notes, teacher=teacher, teachers=teachers, references=references,
-        missing_references=missing, scores=scores, main=main_table(scores, teacher, reused, from_step),
+        missing_references=missing["sac"], scores=scores, main=main_table(scores, teacher, reused | prefppo, from_step),
         final=final_return_table(runs, teacher),
-        by_teacher=teacher_table(scores, teachers, reused) if len(teachers) > 1 else None,
+        by_teacher=teacher_table(scores, teachers, reused, apart=prefppo) if len(teachers) > 1 else None,
         stability=stability_table(runs), reuse=reuse_table(scores, runs),
-        aggregates=aggregates,
+        aggregates=aggregates, ppo_references=ppo_references, missing_ppo_references=missing["ppo"],
+        main_prefppo=main_prefppo, prefppo_reference=prefppo_reference,
     )
 
 

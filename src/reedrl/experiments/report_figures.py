@@ -18,11 +18,21 @@ matplotlib.use("Agg")  # files only, never a display (servers, CI)
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend choice)
 import numpy as np  # noqa: E402
 
-from reedrl.experiments.report import STABILITY_METRICS, Cell, Curve, Report, format_feedback  # noqa: E402
+from reedrl.experiments.report import (  # noqa: E402
+    STABILITY_METRICS,
+    Cell,
+    Curve,
+    Report,
+    format_feedback,
+    prefppo_methods,
+)
 
 FORMATS = ("png", "pdf")
 PANEL_SIZE = (4.0, 3.0)  # inches per panel
 REFERENCE_STYLE = {"color": "black", "linestyle": "--"}
+"""SAC on the ground truth."""
+PPO_REFERENCE_STYLE = {"color": "dimgrey", "linestyle": ":"}
+"""PPO on the ground truth (PrefPPO's reference): told apart from SAC where both are drawn."""
 
 
 def _colours(report: Report) -> dict[str, tuple]:
@@ -70,9 +80,9 @@ def _legend(fig: plt.Figure, axes: np.ndarray) -> None:
         fig.tight_layout()
 
 
-def _plot_lines(ax: plt.Axes, lines: list[tuple[str, Curve]], colours: dict[str, tuple], reference: str) -> None:
+def _plot_lines(ax: plt.Axes, lines: list[tuple[str, Curve]], colours: dict[str, tuple], references: dict[str, dict]) -> None:
     for name, curve in lines:
-        style = dict(REFERENCE_STYLE) if name == reference else {"color": colours.get(name)}
+        style = dict(references[name]) if name in references else {"color": colours.get(name)}
         ax.plot(curve.steps, curve.mean, label=name, **style)
         if curve.n > 1:
             ax.fill_between(curve.steps, curve.mean - curve.sd, curve.mean + curve.sd, alpha=0.2, color=style["color"], linewidth=0)
@@ -85,17 +95,22 @@ def _panel_axes(ax: plt.Axes, task: str, title: str) -> None:
     ax.grid(alpha=0.3)
 
 
-def _reference_name(report: Report) -> str:
-    references = [r for r in report.runs if r.kind == "reference"]
-    return references[0].method if references else "SAC"
+def _reference_styles(report: Report) -> dict[str, dict]:
+    """The ground-truth lines' styles by their method name (a label, where the runs have one)."""
+    styles: dict[str, dict] = {}
+    for run in report.runs:
+        if run.kind == "reference":
+            styles.setdefault(run.method, PPO_REFERENCE_STYLE if run.algo == "ppo" else REFERENCE_STYLE)
+    return styles
 
 
 def plot_learning_curves(report: Report, stem: Path) -> list[Path]:
     """One panel per (task, feedback): each method's mean and s.d. band over seeds, with SAC on
-    the ground truth (dashed) in every panel of its task; MetaWorld panels plot success rate.
-    Tasks with only SAC runs get a panel of their own."""
+    the ground truth (dashed) in every panel of its task and PPO (dotted) in those of PrefPPO's
+    methods; MetaWorld panels plot success rate. Tasks with only ground-truth runs get a panel
+    of their own."""
     panels = report.learning_curves()
-    reference = _reference_name(report)
+    references = _reference_styles(report)
     colours = _colours(report)
     # one row per task, its feedback amounts left to right (the paper's learning-curve figures)
     rows: dict[str, list[tuple]] = {}
@@ -115,7 +130,7 @@ def plot_learning_curves(report: Report, stem: Path) -> list[Path]:
                 ax.set_visible(False)
                 continue
             task, feedback = keys[j]
-            _plot_lines(ax, panels[keys[j]], colours, reference)
+            _plot_lines(ax, panels[keys[j]], colours, references)
             _panel_axes(ax, task, task if feedback is None else f"{task}, feedback {format_feedback(feedback)}")
     fig.suptitle(f"Learning curves ({report.teacher} teacher)" if report.teacher else "Learning curves")
     _legend(fig, axes)
@@ -178,13 +193,15 @@ def _plot_intervals(ax: plt.Axes, cells: list[tuple[str, Cell | None]], colours:
 
 def plot_aggregates(report: Report, stem: Path) -> list[Path]:
     """The rliable statistics: one row per condition, with the IQM and the mean of the
-    normalised return and the probability of improvement over PEBBLE, each method's point
-    estimate (black tick) and 95% bootstrap interval (bar)."""
+    normalised return and the probability of improvement over PEBBLE (over PrefPPO for
+    PrefPPO's methods), each method's point estimate (black tick) and 95% bootstrap interval
+    (bar)."""
     aggregates = report.aggregates
     assert aggregates is not None
     estimates, improvement = aggregates.estimates, aggregates.improvement
     conditions = list(aggregates.profiles)
     colours = _colours(report)
+    prefppo = prefppo_methods(report.runs)
     height = 0.8 + 0.35 * len(estimates.columns)  # inches per condition: a line per method
     fig, axes = plt.subplots(len(conditions), 3, figsize=(PANEL_SIZE[0] * 3, height * len(conditions)), squeeze=False)
     for i, condition in enumerate(conditions):
@@ -195,16 +212,18 @@ def plot_aggregates(report: Report, stem: Path) -> list[Path]:
             ax.set_title(f"{statistic}: {_condition_title(condition)}", fontsize=8)
             ax.set_xlabel("normalised return (Eq. 6)")
         ax = axes[i, 2]
-        row = next((r for r in improvement.rows if r[:3] == condition), None)
-        if row is None:
-            ax.text(0.5, 0.5, "no PEBBLE runs to compare with", ha="center", va="center", fontsize=8)
+        rows = [r for r in improvement.rows if r[:3] == condition]
+        if not rows:
+            baseline = "PrefPPO" if set(methods) <= prefppo else "PEBBLE"
+            ax.text(0.5, 0.5, f"no {baseline} runs to compare with", ha="center", va="center", fontsize=8)
             ax.set_axis_off()
             continue
-        others = [m for m in methods if m != row[3]]
-        _plot_intervals(ax, [(m, improvement.cell(row, m)) for m in others], colours)
+        # one baseline row per family (PEBBLE, PrefPPO), each holding its family's methods
+        others = [(m, row) for m in methods for row in rows if m != row[3] and improvement.cell(row, m) is not None]
+        _plot_intervals(ax, [(m, improvement.cell(row, m)) for m, row in others], colours)
         ax.axvline(0.5, color="grey", linestyle="--", linewidth=1)
         ax.set_xlim(0, 1)
-        ax.set_title(f"P(method > {row[3]})", fontsize=8)
+        ax.set_title(f"P(method > {' / '.join(row[3] for row in rows)})", fontsize=8)
         ax.set_xlabel("probability of improvement")
     fig.suptitle("Aggregate statistics with 95% stratified bootstrap intervals (rliable)")
     fig.tight_layout()
@@ -237,11 +256,11 @@ def plot_reuse(report: Report, stem: Path) -> list[Path]:
     """Reward reuse (paper App. H.2): per (task, feedback, teacher), SAC on the ground truth, the
     policy learned jointly with the reward and SAC from scratch on the frozen reward."""
     panels = report.reuse_curves()
-    reference = _reference_name(report)
+    references = _reference_styles(report)
     colours = _colours(report)
     fig, axes = _grid(len(panels), 3)
     for ax, ((task, feedback, teacher), lines) in zip(axes.flat, panels.items(), strict=False):
-        _plot_lines(ax, lines, colours, reference)
+        _plot_lines(ax, lines, colours, references)
         _panel_axes(ax, task, f"{task}, feedback {format_feedback(feedback)}, {teacher}")
     fig.suptitle("Reward reuse")
     _legend(fig, axes)

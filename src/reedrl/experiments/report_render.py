@@ -6,16 +6,20 @@ from __future__ import annotations
 import csv
 import math
 from collections import Counter
+from collections.abc import Collection
 from pathlib import Path
 
 import numpy as np
 
 from reedrl.experiments.report import (
+    MISSING_REFERENCE_PREFIX,
+    PPO_REFERENCE_METHOD,
     Aggregates,
     Report,
     Table,
     format_feedback,
     missing_reference_note,
+    prefppo_methods,
     task_key,
 )
 
@@ -143,26 +147,39 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
     """``report.md``: the tables, links to the figures, the references and the notes."""
     runs = report.runs
     kinds = Counter(r.kind for r in runs)
+    ppo = sum(r.kind == "reference" and r.algo == "ppo" for r in runs)
+    # the PPO count only where there are PPO runs: a report without them reads as before
+    ground_truth = f"{kinds['reference'] - ppo} ground-truth SAC, " + (f"{ppo} ground-truth PPO, " if ppo else "")
     lines = [
         f"# reedrl report: {report.root}",
         "",
-        f"{len(runs)} runs: {kinds['reference']} ground-truth SAC, {kinds['learned']} learned-reward, "
+        f"{len(runs)} runs: {ground_truth}{kinds['learned']} learned-reward, "
         f"{kinds['reuse']} reward-reuse; tasks: {', '.join(sorted({r.task for r in runs}, key=task_key))}; "
         f"teachers: {', '.join(str(t) for t in report.teachers) or '-'}.",
         "",
     ]
-    missing_notes = [note for note in report.notes if note.startswith("no ground-truth SAC runs")]
+    missing_notes = [note for note in report.notes if note.startswith(MISSING_REFERENCE_PREFIX)]
     if missing_notes:
         lines += ["**Notes** (see the end of this report):", "", *(f"- {note}" for note in missing_notes), ""]
-    lines += ["## Normalised returns", "", report.main.caption, "", to_markdown(report.main)]
+    # PEBBLE's table is left out of report.md (not of the files) only where PrefPPO's stands alone
+    if report.main.rows or report.main_prefppo is None:
+        lines += ["## Normalised returns", "", report.main.caption, "", to_markdown(report.main)]
     for task in report.missing_references:
         lines += [f"*{missing_reference_note(task)}.*", ""]
     if report.main.rows:
         lines += ["Seeds per cell:", "", to_markdown(report.main, counts=True)]
-    lines += ["References (SAC on the ground-truth reward):", ""]
-    lines += [f"- {task}: {curve.n} seed(s), {curve.steps.size} evaluation steps" for task, curve in sorted(report.references.items())]
-    lines += [f"- {task}: **missing**" for task in report.missing_references]
-    lines.append("")
+    if report.references or report.missing_references or not (report.ppo_references or report.missing_ppo_references):
+        lines += _reference_lines("References (SAC on the ground-truth reward):", report.references, report.missing_references)
+    if report.main_prefppo is not None:
+        lines += ["## Normalised returns of PrefPPO", "", report.main_prefppo.caption, "", to_markdown(report.main_prefppo)]
+        for task in report.missing_ppo_references:
+            lines += [f"*{missing_reference_note(task, PPO_REFERENCE_METHOD)}.*", ""]
+        if report.main_prefppo.rows:
+            lines += ["Seeds per cell:", "", to_markdown(report.main_prefppo, counts=True)]
+    if report.ppo_references or report.missing_ppo_references:
+        used = " (not used: PrefPPO is normalised by SAC)" if report.prefppo_reference != "ppo" else ""
+        lines += _reference_lines(f"References of PrefPPO (PPO on the ground-truth reward){used}:",
+                                  report.ppo_references, report.missing_ppo_references)
     if report.final.rows:
         lines += ["## Final returns", "", report.final.caption, "", to_markdown(report.final),
                   "Seeds per cell:", "", to_markdown(report.final, counts=True)]
@@ -170,15 +187,16 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
         lines += ["## Normalised returns per teacher", "", report.by_teacher.caption, "", to_markdown(report.by_teacher),
                   "Seeds per cell:", "", to_markdown(report.by_teacher, counts=True)]
     if report.aggregates is not None:
-        lines += aggregate_lines(report.aggregates, figures)
+        lines += aggregate_lines(report.aggregates, figures, prefppo_methods(report.runs))
     for title, key in (("Learning curves", "learning_curves"), ("Reward stability", "stability"), ("Reward reuse", "reuse")):
         table = {"stability": report.stability, "reuse": report.reuse}.get(key)
         if key != "learning_curves" and table is None:
             continue
         lines += [f"## {title}", ""]
         if key == "learning_curves":
+            ppo_line = "; PPO on the ground truth in the panels of PrefPPO's methods" if report.ppo_references else ""
             lines += [f"Mean and s.d. over seeds with the {report.teacher} teacher; SAC on the ground truth in every panel of "
-                      "its task; MetaWorld panels plot the success rate.", ""]
+                      f"its task{ppo_line}; MetaWorld panels plot the success rate.", ""]
         if table is not None:
             lines += [table.caption, "", to_markdown(table), "Seeds per cell:", "", to_markdown(table, counts=True)]
         for path in figures.get(key, []):
@@ -192,15 +210,26 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def aggregate_lines(aggregates: Aggregates, figures: dict[str, list[Path]]) -> list[str]:
-    """``report.md``'s section of the rliable statistics: both tables, the profiles' figure."""
+def _reference_lines(title: str, references: dict, missing: list[str]) -> list[str]:
+    lines = [title, ""]
+    lines += [f"- {task}: {curve.n} seed(s), {curve.steps.size} evaluation steps" for task, curve in sorted(references.items())]
+    lines += [f"- {task}: **missing**" for task in missing]
+    return [*lines, ""]
+
+
+def aggregate_lines(aggregates: Aggregates, figures: dict[str, list[Path]], prefppo: Collection[str] = ()) -> list[str]:
+    """``report.md``'s section of the rliable statistics: both tables, the profiles' figure.
+    ``prefppo``: PrefPPO's methods (:func:`~reedrl.experiments.report.prefppo_methods`), whose
+    baseline is PrefPPO."""
     lines = ["## Aggregate statistics (rliable)", "", aggregates.estimates.caption, "", to_markdown(aggregates.estimates),
              "Seeds per cell:", "", to_markdown(aggregates.estimates, counts=True)]
     for path in figures.get("aggregates", []):
         if path.suffix == ".png":
             lines += [f"![Aggregate statistics]({path.name})", ""]
     if aggregates.improvement.rows:
-        lines += ["### Probability of improvement over PEBBLE", "", aggregates.improvement.caption, "",
+        families = {row[3] in prefppo for row in aggregates.improvement.rows}
+        over = " and ".join(name for name, family in (("PEBBLE", False), ("PrefPPO", True)) if family in families)
+        lines += [f"### Probability of improvement over {over}", "", aggregates.improvement.caption, "",
                   to_markdown(aggregates.improvement)]
     lines += ["### Performance profiles", "",
               "Per condition, the fraction of runs whose normalised return is above tau, with 95% stratified bootstrap bands "
@@ -235,10 +264,16 @@ def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = _write_table(report.main, out, "normalized_returns")
+    if report.main_prefppo is not None:
+        written += _write_table(report.main_prefppo, out, "normalized_returns_prefppo")
     written += _write_table(report.final, out, "final_returns")
     if report.missing_references:
         path = out / "normalized_returns.md"
         path.write_text(path.read_text() + "\n" + "".join(f"*{missing_reference_note(t)}.*\n" for t in report.missing_references))
+    if report.main_prefppo is not None and report.missing_ppo_references:
+        path = out / "normalized_returns_prefppo.md"
+        notes = "".join(f"*{missing_reference_note(t, PPO_REFERENCE_METHOD)}.*\n" for t in report.missing_ppo_references)
+        path.write_text(path.read_text() + "\n" + notes)
     if report.by_teacher is not None:
         written += _write_table(report.by_teacher, out, "teachers")
     figure_paths: dict[str, list[Path]] = {}
