@@ -27,9 +27,21 @@ methods:
   reed-distillation: {algo: pebble, aux: reed-distillation}
   reed-contrastive: {algo: pebble, aux: reed-contrastive}
   pebble-rune: {algo: pebble, overrides: {bonus: rune}}    # the RUNE baseline (SPEC.md defaults: beta0 0.05, rho 1e-5)
+  # PrefPPO at the paper's length: PPO costs far less per step than SAC (estimate in the README,
+  # PrefPPO section). Its own schedule: Paper T3 PPO column, K = 20k (T4; effectively 32k, whole
+  # rollouts of 32 envs x 500 steps); REED with the base's cpu-mini SPR settings.
+  ppo: {algo: ppo, overrides: {steps: 500000, eval_every: 20000}}
+  prefppo: {algo: prefppo, overrides: {steps: 500000, eval_every: 20000, pebble.session_every: 20000}}
+  prefppo-contrastive: {algo: prefppo, aux: reed-contrastive,
+                        overrides: {steps: 500000, eval_every: 20000, pebble.session_every: 20000}}
 grid:                           # seed first: runs go seed by seed, so a partial sweep has whole seeds
-  seed: [0, 1, 2, 3, 4]
-  task: [walker-walk]
-  method: [sac, pebble, reed-distillation, reed-contrastive, pebble-rune]
-  feedback: [50]                # M = 5 per session (T4); 200 (M = 20) if the budget allows
-  teacher: [oracle]
+  - seed: [0, 1, 2, 3, 4]
+    task: [walker-walk]
+    method: [sac, pebble, reed-distillation, reed-contrastive, pebble-rune]
+    feedback: [50]              # M = 5 per session (T4); 200 (M = 20) if the budget allows
+    teacher: [oracle]
+  - seed: [0, 1, 2, 3, 4]       # PrefPPO (issue 11): not run yet
+    task: [walker-walk]
+    method: [ppo, prefppo, prefppo-contrastive]
+    feedback: [50]
+    teacher: [oracle]

@@ -18,6 +18,10 @@ methods:
   reed-distillation: {algo: pebble, aux: reed-distillation}
   reed-contrastive: {algo: pebble, aux: reed-contrastive}
   rune: {algo: pebble, overrides: {bonus: rune}}            # Table 1 baseline (PEBBLE + RUNE)
+  ppo: {algo: ppo}                                          # ground-truth reference of the PrefPPO rows
+  prefppo: {algo: prefppo}
+  prefppo-distillation: {algo: prefppo, aux: reed-distillation}
+  prefppo-contrastive: {algo: prefppo, aux: reed-contrastive}
 grid:
   - task: [walker-walk, quadruped-walk, cheetah-run]        # Table 1, DMC rows
     method: [sac, pebble, reed-distillation, reed-contrastive, rune]
@@ -39,4 +43,17 @@ grid:
     method: [sac, pebble, reed-distillation, reed-contrastive]
     feedback: [1000, 500, 50]
     teacher: [oracle, mistake, noisy, equal]
+    seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+  # The PrefPPO rows of the appendix tables of normalised returns (state observations): every
+  # labeller, normalised by PPO on the ground truth. MetaWorld has no distillation row (the
+  # paper: its state encoders collapse). PrefPPO's Paper T3 column, BASELINES.md section 3.
+  - task: [walker-walk, cheetah-run, quadruped-walk]
+    method: [ppo, prefppo, prefppo-distillation, prefppo-contrastive]
+    feedback: [1000, 500, 200, 100, 50]
+    teacher: [oracle, mistake, equal, skip, myopic, noisy]
+    seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+  - task: [button-press, sweep-into]
+    method: [ppo, prefppo, prefppo-contrastive]
+    feedback: [20000, 10000, 5000, 2500]                    # resolved to what the schedule can spend (a warning)
+    teacher: [oracle, mistake, equal, skip, myopic, noisy]
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]

@@ -153,3 +153,16 @@ def test_bad_ppo_config_values_name_their_field(tmp_path, args, needle):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("reedrl: error:") and needle in lines[0], result.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_report_normalises_prefppo_by_ppo_on_the_same_task(tmp_path):
+    out = tmp_path / "runs"
+    common = ["--steps", "4000", "--no-progress", "--out", str(out), "--set", "threads=1", "--set", "eval_episodes=1"]
+    for args in (["--algo", "ppo"], ["--algo", "prefppo", "--feedback", "20", "--set", "pebble.queries_per_session=20"]):
+        result = run_cli("train", "toy/point-reach", *args, *common, timeout=300)
+        assert result.returncode == 0, result.stderr[-2000:]
+    report = run_cli("report", str(out), "--out", str(tmp_path / "report"), timeout=300)
+    assert report.returncode == 0, report.stderr[-2000:]
+    table = (tmp_path / "report" / "normalized_returns_prefppo.md").read_text()
+    assert "PrefPPO" in table and "point-reach" in table
+    assert "no ground-truth PPO runs" not in report.stdout

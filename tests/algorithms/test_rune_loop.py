@@ -36,7 +36,7 @@ def test_batches_add_the_weighted_bonus_to_the_stored_reward(tmp_path, bonus):
 
 
 def test_rune_run_keeps_rewards_and_bonuses_of_the_current_model(tmp_path):
-    overrides = {"bonus": "rune", "steps": 2000, "threads": 1, "pebble.feedback": 50, "eval_episodes": 1,
+    overrides = {"bonus": "rune", "steps": 2000, "threads": 1, "pebble.feedback": 20, "pebble.queries_per_session": 10, "eval_episodes": 1,
                  "checkpoint_every": 400}
     config = resolve_config("toy/point-reach", algo="pebble", overrides=overrides)
     run_dir = new_run(config, tmp_path)

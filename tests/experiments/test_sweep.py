@@ -6,7 +6,7 @@ import fcntl
 import pytest
 import yaml
 
-from reedrl.errors import ConfigError, RunDirectoryError
+from reedrl.errors import BudgetWarning, ConfigError, RunDirectoryError
 from reedrl.experiments.config import parse_override
 from reedrl.experiments.rundir import RunDirectory
 from reedrl.experiments.sweep import SweepSpec, expand, log_path, run_state
@@ -15,7 +15,7 @@ from reedrl.interfaces.cli import main
 SPEC = {
     "name": "cpu-mini",
     "out": "runs/cpu-mini",
-    "base": {"steps": 50000, "sac.hidden_units": 256},
+    "base": {"steps": 50000, "sac.hidden_units": 256, "pebble.session_every": 4000},  # cpu-mini's schedule: 10 sessions
     "methods": {
         "sac": {"algo": "sac"},
         "pebble": {"algo": "pebble"},
@@ -72,6 +72,7 @@ def test_expansion_counts_names_and_sac_ignores_feedback_and_teacher(tmp_path):
 
 def test_expansion_is_deterministic_and_extra_axes_are_in_the_name(tmp_path):
     data = copy.deepcopy(SPEC)
+    data["base"] = {**data["base"], "pebble.feedback": 500, "pebble.queries_per_session": 50}  # 50k MetaWorld steps spend 500
     data["grid"] = {"task": ["button-press"], "method": ["pebble"], "seed": [3], "sac.actor_lr": ["1e-3", 3e-4],
                     "reward.ensemble_size": [3]}
     first = expand(SweepSpec.from_dict(data), tmp_path, threads=2)
@@ -125,12 +126,12 @@ def test_reward_reuse_runs_depend_on_their_source(tmp_path):
     [
         ({"nmae": "x"}, ["'nmae'", "name, out, profile, base, methods, grid"]),
         ({"name": None}, ["'name'"]),
-        ({"profile": "fast"}, ["fast", "paper, demo"]),
+        ({"profile": "fast"}, ["fast", "paper, bpref, demo"]),
         ({"base": {"sac.hidden_unit": 3}}, ["base", "sac.hidden_unit", "hidden_units"]),
         ({"base": {"seed": 3}}, ["seed", "set by the sweep"]),
         ({"base": {"pebble.feedback": 50}}, ["pebble.feedback", "grid axis"]),
         ({"methods": {"pebble": {"algo": "pebble", "auxx": "none"}}}, ["'auxx'", "algo, aux, reward_net, overrides, reward_from"]),
-        ({"methods": {"pebble": {"algo": "ppo"}}}, ["ppo", "sac, pebble"]),
+        ({"methods": {"pebble": {"algo": "ddpg"}}}, ["ddpg", "sac, pebble, ppo, prefppo"]),
         ({"methods": {"pebble": {"aux": "none"}}}, ["methods.pebble needs algo"]),
         ({"methods": {"pebble": {"algo": "pebble", "reward_net": "big"}}}, ["big", "base, saf"]),
         ({"methods": {"pebble": {"algo": "pebble", "overrides": {"reed.epoch": 5}}}}, ["methods.pebble.overrides", "reed.epoch", "epochs"]),
@@ -193,8 +194,8 @@ def test_run_states_from_the_run_directory(tmp_path):
 def test_a_directory_with_another_config_is_refused_naming_the_difference(tmp_path):
     (run,) = [r for r in expand(spec(), tmp_path) if r.name == "walker-walk/sac-s0"]
     RunDirectory.create(run.directory, run.config)
-    changed = expand(spec(base={"steps": 40000, "sac.hidden_units": 256}), tmp_path)[0]
-    with pytest.raises(RunDirectoryError, match="steps: 50000 in the directory, 40000 in the spec"):
+    changed = expand(spec(base={"steps": 48000, "sac.hidden_units": 256, "pebble.session_every": 4000}), tmp_path)[0]
+    with pytest.raises(RunDirectoryError, match="steps: 50000 in the directory, 48000 in the spec"):
         run_state(changed)
     # a different thread count is not a different run
     assert run_state(expand(spec(), tmp_path, threads=3)[0]) == "resumable"
@@ -257,14 +258,16 @@ def test_a_list_of_grids_is_their_union_with_shared_runs_kept_once(tmp_path):
     dmc = {"task": ["walker-walk"], "method": ["sac", "pebble"], "feedback": [50], "teacher": ["oracle"], "seed": [0]}
     labellers = {**dmc, "teacher": ["oracle", "mistake"]}
     metaworld = {"task": ["button-press"], "method": ["pebble"], "feedback": [2500], "teacher": ["oracle"], "seed": [0]}
-    runs = expand(spec(grid=[dmc, labellers, metaworld]), tmp_path)
+    # the presets' schedules (MetaWorld: 2,500 queries resolve to the 1,176 its 500k steps can spend)
+    with pytest.warns(BudgetWarning, match="pebble.feedback=1176"):
+        runs = expand(spec(grid=[dmc, labellers, metaworld], base={"sac.hidden_units": 256}), tmp_path)
     assert [r.name for r in runs] == [
         "walker-walk/sac-s0",
         "walker-walk/pebble-fb50-oracle-s0",
         "walker-walk/pebble-fb50-mistake-s0",  # the labeller grid's oracle run and SAC are already listed
         "button-press-v3/pebble-fb2500-oracle-s0",
     ]
-    assert runs[-1].config.pebble.feedback == 2500 and runs[-1].config.pebble.queries_per_session == 12
+    assert runs[-1].config.pebble.feedback_requested == 2500 and runs[-1].config.pebble.queries_per_session == 12
     with pytest.raises(ConfigError, match=r"grid\[1\]"):
         spec(grid=[dmc, {**dmc, "colour": ["red"]}])
     with pytest.raises(ConfigError, match="empty list"):

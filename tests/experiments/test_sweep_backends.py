@@ -35,7 +35,8 @@ from tests.conftest import TINY, cli_env, run_cli
 def tiny_base(steps):
     base = dict(parse_override(text) for text in TINY[1::2])
     del base["threads"]  # the sweep sets it
-    return {**base, "steps": steps}
+    # TINY's budget of 30 needs 900 steps (sessions at 400, 600, 800); these sweeps are shorter
+    return {**base, "steps": steps, "pebble.feedback": 10}
 
 
 def write_spec(tmp_path, name, methods, grid, steps=600):

@@ -112,7 +112,9 @@ def test_tasks_lists_paper_tasks_and_suites():
 @pytest.mark.parametrize("algo", ["sac", "pebble"])
 def test_end_to_end_cli_run(tmp_path, task, algo, tiny_args):
     out = tmp_path / "runs"
-    result = run_cli("train", task, "--algo", algo, "--steps", "600", "--out", str(out), "--no-progress", *tiny_args)
+    # 600 steps fit one session (at 400; one at 600 would come after the last step): budget 10
+    result = run_cli("train", task, "--algo", algo, "--steps", "600", "--out", str(out), "--no-progress", *tiny_args,
+                     "--set", "pebble.feedback=10")
     assert result.returncode == 0, result.stderr[-3000:]
     run = out / f"{task.split('/')[1]}-{algo}-s0"
     assert f"results: {run}" in result.stdout
@@ -125,7 +127,6 @@ def test_end_to_end_cli_run(tmp_path, task, algo, tiny_args):
     if task.startswith("metaworld"):
         assert rows[-1]["success_rate"] in {"0.0", "1.0"}
     if algo == "pebble":
-        # sessions at steps 400 and 600 would be 2; 600 is the end, so 400 only... plus none at 600
         assert summary["feedback_used"] == 10
         assert int(rows[-1]["feedback_used"]) == 10
         assert 0.0 <= float(rows[-1]["reward_accuracy"]) <= 1.0
@@ -146,7 +147,8 @@ def test_end_to_end_cli_run(tmp_path, task, algo, tiny_args):
 def test_end_to_end_reed_and_saf_ablation(tmp_path, task, aux, tiny_args):
     out = tmp_path / "runs"
     extra = ["--reward-net", "saf"] if aux == "saf" else ["--aux", aux, "--set", "reed.epochs=2", "--set", "reed.batch_size=64"]
-    result = run_cli("train", task, "--steps", "600", "--out", str(out), "--no-progress", *tiny_args, *extra)
+    result = run_cli("train", task, "--steps", "600", "--out", str(out), "--no-progress", *tiny_args, *extra,
+                     "--set", "pebble.feedback=10")
     assert result.returncode == 0, result.stderr[-3000:]
     run = out / f"{task.split('/')[1]}-pebble-s0"
     config = json.loads((run / "config.json").read_text())["config"]
@@ -157,7 +159,7 @@ def test_end_to_end_reed_and_saf_ablation(tmp_path, task, aux, tiny_args):
     if aux == "saf":
         assert "reed/holdout_loss" not in sessions[0]
     else:
-        # 400 transitions buffered at the first session: 320 train / 80 held out
+        # 400 transitions buffered at the first session (about 80 of them held out)
         assert float(sessions[0]["reed/transitions"]) == 400
         for key in ("reed/holdout_loss", "reed/embedding_std", "reed/consecutive_cosine"):
             assert np.isfinite(float(sessions[0][key])), key

@@ -64,7 +64,13 @@ import yaml
 
 from reedrl.envs import canonical_task_name
 from reedrl.errors import ConfigError, ReedrlError, RunDirectoryError
-from reedrl.experiments.config import ALGORITHMS, AUXILIARY_TASKS, RunConfig, parse_override
+from reedrl.experiments.config import (
+    ALGORITHMS,
+    AUXILIARY_TASKS,
+    PREFERENCE_ALGORITHMS,
+    RunConfig,
+    parse_override,
+)
 from reedrl.experiments.presets import PROFILES, resolve_config
 from reedrl.experiments.rundir import CONFIG_FILE, RunDirectory
 from reedrl.rewards.ensemble import REWARD_NETWORKS
@@ -101,8 +107,8 @@ class MethodSpec:
 
     @property
     def uses_feedback(self) -> bool:
-        """Whether the feedback and teacher axes apply (they do not to SAC on ground truth)."""
-        return self.algo == "pebble" or self.reward_from is not None
+        """Whether the feedback and teacher axes apply (they do not to SAC or PPO on ground truth)."""
+        return self.algo in PREFERENCE_ALGORITHMS or self.reward_from is not None
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
         help="what the reward model observes: state (default) or pixels (50x50 frames rendered off-screen, "
         "RGB for DMC, grayscale for MetaWorld; the policy still acts on state; MUJOCO_GL defaults to egl)",
     )
-    train.add_argument("--profile", default="paper", help="preset bundle: paper (default) or demo (a few CPU minutes)")
+    train.add_argument("--profile", default="paper", help="preset bundle: paper (default), bpref (B-Pref's PrefPPO settings) or demo (a few CPU minutes)")
     train.add_argument("--teacher", help="synthetic teacher: oracle, mistake, noisy, skip, myopic, equal")
     train.add_argument("--sampler", help="query sampler: uniform, disagreement, entropy, kcenter, ...")
     train.add_argument("--feedback", type=int, help="total query budget (M follows the paper's table)")
@@ -77,10 +77,12 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("runs_dir", help="folder searched (recursively) for run directories")
     report.add_argument("--out", help="output folder (default: RUNS_DIR/report)")
     report.add_argument("--teacher", help="teacher of the main table and curves (default: oracle, else the most common)")
-    report.add_argument("--strict", action="store_true", help="a missing SAC reference (or unalignable run) is an error")
+    report.add_argument("--strict", action="store_true", help="a missing SAC or PPO reference (or unalignable run) is an error")
     report.add_argument("--include-unfinished", action="store_true", help="also report runs without summary.json")
     report.add_argument("--from-step", type=int, default=0, metavar="STEP",
                         help="normalised returns over the evaluation steps >= STEP only (default: all, as Eq. 6)")
+    report.add_argument("--prefppo-reference", choices=("ppo", "sac"), default="ppo",
+                        help="what PrefPPO's methods are normalised by: PPO on the ground truth (default, the same agent) or SAC")
     return parser
 
 
@@ -181,7 +183,7 @@ def _report_runs(args: argparse.Namespace) -> int:
     from reedrl.experiments.report_render import write_report
 
     report = build_report(Path(args.runs_dir), teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished,
-                          from_step=args.from_step)
+                          from_step=args.from_step, prefppo_reference=args.prefppo_reference)
     out = Path(args.out) if args.out else Path(args.runs_dir) / "report"
     write_report(report, out)
     print(f"{len(report.runs)} runs reported: {out / 'report.md'}")

@@ -1,0 +1,104 @@
+"""Whole-loop throughput of PPO and PrefPPO on walker-walk at the paper's settings.
+
+Not a test: ``python benchmarks/ppo_loop.py`` (``--quick``: one rollout per figure). Figures:
+
+- ``vector_env/sync`` and ``vector_env/async``: env steps/s of gymnasium's SyncVectorEnv and
+  AsyncVectorEnv over 32 walker envs with zero actions (why ``prefppo.vector_env`` is ``sync``);
+- ``ppo``, ``prefppo`` and ``prefppo+reed-contrastive``: environment steps/s of the whole loop
+  (collection, GAE, the PPO update; PrefPPO: r_hat at collection, its sessions and REED's SPR
+  epochs) from the loop's own step events, over ``--rollouts`` rollouts of 32 envs x 500 steps
+  after a warm-up rollout. PrefPPO's unsupervised phase is shortened to one rollout so that the
+  window holds r_hat-phase rollouts and a session.
+
+Against Stable-Baselines3's PPO at the same settings: ``../shared/bench/sb3/side_by_side.sh --only
+ppo`` measures both sides in one invocation (run it on an idle machine; figures of different
+runs or machines are never compared). Writes ``benchmarks/results/ppo_loop.json`` with the
+machine description.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from reedrl.algorithms.prefppo import PrefPPOLoop, PrefPPOState
+from reedrl.envs import make_env
+from reedrl.experiments.presets import resolve_config
+from reedrl.experiments.run import build_ppo_components, new_run
+
+TASK = "walker-walk"
+
+
+def machine() -> dict[str, Any]:
+    from throughput import machine as describe  # the same description as the other benchmarks
+
+    return describe()
+
+
+def vector_env_rate(cls: type, steps: int) -> float:
+    envs = cls([functools.partial(make_env, TASK, seed=0)] * 32, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    envs.reset(seed=list(range(32)))
+    actions = np.zeros((32, 6), np.float32)
+    started = time.perf_counter()
+    for _ in range(steps):
+        envs.step(actions)
+    rate = steps * 32 / (time.perf_counter() - started)
+    envs.close()
+    return rate
+
+
+def loop_rate(algo: str, aux: str, rollouts: int) -> dict[str, float]:
+    """Env steps/s of the loop after its first (warm-up) rollout."""
+    overrides = {"threads": 2, "eval_every": 10**9, "checkpoint_every": 10**9, "prefppo.unsup_steps": 16_000,
+                 "pebble.session_every": 16_000, "steps": 16_000 * (rollouts + 1)}
+    if algo == "prefppo":
+        overrides |= {"pebble.feedback": 50 * rollouts, "pebble.queries_per_session": 50}  # a session per rollout
+    config = resolve_config(TASK, algo=algo, aux=aux, overrides=overrides)
+    with tempfile.TemporaryDirectory() as tmp:
+        parts = build_ppo_components(config, new_run(config, Path(tmp)), resume=False)
+        marks: dict[int, float] = {}
+
+        def emit(name: str, state: PrefPPOState, data: dict) -> None:
+            if name == "update":
+                marks[state.step] = time.perf_counter()
+
+        PrefPPOLoop(parts, PrefPPOState(), emit).run()
+        parts.envs.close()
+    # from the end of the warm-up update to the end of the last update
+    start, end = marks[16_000], marks[16_000 * (rollouts + 1)]
+    return {"env_steps_per_s": 16_000 * rollouts / (end - start), "seconds": end - start, "rollouts": rollouts}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="one measured rollout per loop figure")
+    parser.add_argument("--rollouts", type=int, default=3)
+    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "ppo_loop.json"))
+    args = parser.parse_args()
+    rollouts = 1 if args.quick else args.rollouts
+    figures: dict[str, dict[str, Any]] = {}
+    for name, cls in (("sync", gym.vector.SyncVectorEnv), ("async", gym.vector.AsyncVectorEnv)):
+        figures[f"vector_env/{name}"] = {"env_steps_per_s": vector_env_rate(cls, 100 if args.quick else 300)}
+        print(f"vector_env/{name:8s} {figures[f'vector_env/{name}']['env_steps_per_s']:8.0f} env steps/s (32 walker envs)")
+    for algo, aux in (("ppo", "none"), ("prefppo", "none"), ("prefppo", "reed-contrastive")):
+        name = algo if aux == "none" else f"{algo}+{aux}"
+        figures[name] = loop_rate(algo, aux, rollouts)
+        print(f"{name:26s} {figures[name]['env_steps_per_s']:8.0f} env steps/s (whole loop, {rollouts} rollouts of 16k)")
+    result = {"machine": machine(), "torch_threads": torch.get_num_threads(), "figures": figures,
+              "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=2, sort_keys=True))
+    print(f"written: {args.out}")
+
+
+if __name__ == "__main__":
+    main()
