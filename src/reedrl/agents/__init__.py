@@ -1,4 +1,4 @@
-"""The RL agent (SAC, as B-Pref runs it) and PEBBLE's state-entropy intrinsic reward."""
+"""The RL agents (SAC as B-Pref runs it; PPO for PrefPPO) and PEBBLE's state-entropy intrinsic reward."""
 
 from reedrl.agents.actor import SquashedGaussianActor
 from reedrl.agents.ppo import PPOAgent, PPOConfig, PPORollout, PPOStep, clipped_surrogate, gae

@@ -1,10 +1,11 @@
-"""Extension points of the PEBBLE loop.
+"""Extension points of the preference loops (PEBBLE and PrefPPO).
 
 Auxiliary tasks (REED), alternative reward trainers (SURF, MRN) and reward bonuses (RUNE)
-plug in here instead of subclassing the loop:
+plug in here instead of subclassing a loop; both loops run their sessions through the one
+:class:`reedrl.algorithms.session.FeedbackSession`:
 
 - a :class:`LoopHook` runs code at fixed points of a feedback session;
-- the reward trainer is a constructor argument of the loop (:class:`RewardTrainer`);
+- the reward trainer is a component of the session (:class:`RewardTrainer`);
 - the reward the buffer is relabelled with is :meth:`LoopHook.relabel_fn`'s business when a
   hook returns one (first hook wins), else the reward ensemble's mean;
 - an exploration bonus on the learned reward (RUNE, :class:`reedrl.rewards.rune.RuneBonus`)
