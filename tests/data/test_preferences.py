@@ -343,3 +343,67 @@ def test_state_logs_stay_version_1_and_frame_logs_check_their_input(tmp_path: Pa
         PreferenceDataset.create(tmp_path / "frames.log", OBS, ACT, LENGTH, frame_shape=(3, 3, 3))
     with pytest.raises(ConfigError, match="frame_shape"):
         PreferenceDataset.in_memory(OBS, ACT, LENGTH, frame_shape=(3, 0, 3))
+
+
+# ---------------------------------------------------------------------- latest_labelled (MRN's pairs)
+def _interleaved(path: Path) -> PreferenceDataset:
+    """Labelled and skipped queries mixed: rows 0 1 2 | 3 4 (all skipped) | 5 6 | 7 (skipped)."""
+    ds = PreferenceDataset.create(path, OBS, ACT, LENGTH)
+    ds.append(_pairs(3), np.array([1.0, np.nan, 0.5]), step=1000, session=0, teacher="oracle")
+    ds.append(_pairs(2, offset=5), np.array([np.nan, np.nan]), step=2000, session=1, teacher="oracle")
+    ds.append(_pairs(2, offset=10), np.array([0.0, 1.0]), step=3000, session=2, teacher="oracle")
+    ds.append(_pairs(1, offset=20), np.array([np.nan]), step=4000, session=3, teacher="oracle")
+    return ds
+
+
+def test_latest_labelled_skips_nan_and_keeps_log_order(tmp_path: Path) -> None:
+    ds = _interleaved(tmp_path / "p.log")
+    obs_1, act_1, obs_2, act_2, labels = ds.latest_labelled(3)
+    # The skipped session and the trailing skip are not counted among the 3.
+    np.testing.assert_array_equal(labels, [0.5, 0.0, 1.0])
+    np.testing.assert_array_equal(obs_1[0], _pairs(3).first.obs[2])
+    np.testing.assert_array_equal(obs_1[1:], _pairs(2, offset=10).first.obs)
+    np.testing.assert_array_equal(act_2[1:], _pairs(2, offset=10).second.actions)
+    assert obs_1.shape == (3, LENGTH, OBS) and act_1.shape == (3, LENGTH, ACT) and obs_2.dtype == np.float32
+    # Each is the tail of training_arrays.
+    for latest, full in zip(ds.latest_labelled(2), ds.training_arrays(), strict=True):
+        np.testing.assert_array_equal(latest, full[-2:])
+    # Fresh copies: writing into them leaves the log alone.
+    obs_1[:] = 0
+    assert ds.latest_labelled(3)[0][1].any()
+
+
+def test_latest_labelled_with_fewer_than_m_returns_all_of_them(tmp_path: Path) -> None:
+    ds = _interleaved(tmp_path / "p.log")
+    for latest, full in zip(ds.latest_labelled(50), ds.training_arrays(), strict=True):
+        np.testing.assert_array_equal(latest, full)
+    assert len(ds.latest_labelled(50)[4]) == 4
+    empty = PreferenceDataset.in_memory(OBS, ACT, LENGTH)
+    empty.append(_pairs(2), np.array([np.nan, np.nan]), step=10, session=0, teacher="oracle")
+    obs_1, _, _, act_2, labels = empty.latest_labelled(5)
+    assert obs_1.shape == (0, LENGTH, OBS) and act_2.shape == (0, LENGTH, ACT) and labels.shape == (0,)
+
+
+def test_latest_labelled_is_identical_after_reopening(tmp_path: Path) -> None:
+    path = tmp_path / "p.log"
+    written = _interleaved(path)
+    written.close()
+    reopened = PreferenceDataset.open(path)
+    for m in (1, 3, 4, 9):
+        for a, b in zip(written.latest_labelled(m), reopened.latest_labelled(m), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_latest_labelled_frames_and_bad_arguments(tmp_path: Path) -> None:
+    ds = PreferenceDataset.create(tmp_path / "f.log", OBS, ACT, LENGTH, frame_shape=FRAME)
+    ds.append(_with_frames(_pairs(3), 0), np.array([1.0, np.nan, 0.0]), step=10, session=0, teacher="oracle")
+    ds.append(_with_frames(_pairs(1, offset=5), 1), np.array([np.nan]), step=20, session=1, teacher="oracle")
+    frames_1, _, frames_2, _, labels = ds.latest_labelled(2, frames=True)
+    assert frames_1.dtype == np.uint8 and frames_1.shape == (2, LENGTH, *FRAME)
+    for latest, full in zip(ds.latest_labelled(2, frames=True), ds.training_arrays(frames=True), strict=True):
+        np.testing.assert_array_equal(latest, full)
+    with pytest.raises(ConfigError, match="stores no frames"):
+        _interleaved(tmp_path / "p.log").latest_labelled(2, frames=True)
+    for bad in (0, -1, 2.0, True):
+        with pytest.raises(ConfigError, match="m must be a positive integer"):
+            ds.latest_labelled(bad)  # type: ignore[arg-type]

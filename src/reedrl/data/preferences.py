@@ -293,6 +293,30 @@ class PreferenceDataset:
         )
         return obs_1, act_1, obs_2, act_2, labels
 
+    def latest_labelled(
+        self, m: int, frames: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The ``m`` most recently stored labelled queries, as :meth:`training_arrays` returns
+        them (``(P, l, d)`` float32 segments, ``(P,)`` labels, fresh copies), ``P = min(m,
+        num_labelled)``, in log order: the oldest of the ``m`` first.
+
+        MRN's outer loss reads its pairs this way (``idxs = arange(index - M, index)`` over the
+        label ring, BASELINES.md section 2, item 5), with two faults this avoids: skipped (nan)
+        queries are never counted among the ``m``, so a session of skips does not pull older
+        pairs in, and with fewer than ``m`` labelled queries stored all of them are returned
+        instead of uninitialised rows. ``frames=True`` as in :meth:`training_arrays`.
+        """
+        if not isinstance(m, (int, np.integer)) or isinstance(m, bool) or m < 1:
+            raise ConfigError(f"latest_labelled: m must be a positive integer, got {m!r}")
+        if frames and self.frame_shape is None:
+            raise ConfigError("latest_labelled(frames=True): this preference log stores no frames")
+        # Row order is append order, both live and after open() replays the records, so the
+        # last m labelled rows are the m most recent labelled queries.
+        rows = np.flatnonzero(~np.isnan(self._columns["labels"].values))[-int(m) :]
+        names = ("frames_1", "act_1", "frames_2", "act_2", "labels") if frames else ("obs_1", "act_1", "obs_2", "act_2", "labels")
+        obs_1, act_1, obs_2, act_2, labels = (self._columns[name].values[rows] for name in names)
+        return obs_1, act_1, obs_2, act_2, labels
+
     def export_npz(self, path: Path | str) -> None:
         """Write every stored query (skipped included) to one ``.npz`` file, atomically.
 
