@@ -51,6 +51,7 @@ runs = [*done.values(), *unfinished.values()]
 commits = sorted({json.loads((r / "config.json").read_text()).get("git_commit") or "unknown" for r in runs})
 hours = sum(json.loads((r / "summary.json").read_text())["wall_time_s"] for r in done.values()) / 3600
 protocol_size = len(expand(SweepSpec.load(Path(f"benchmarks/protocols/{protocol}.yaml"))))
+reference = ", plus cpu-mini's 5 SAC runs as the reference, counted here" if protocol == "cpu-mini-spr" else ""
 cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("model name")), platform.processor())
 (out / "COMMAND.md").write_text(f"""# {protocol}: how these results were made
 
@@ -60,7 +61,7 @@ bash scripts/report-cpu-mini.sh {protocol}  # copies the finished runs' logs to 
                                     # reedrl report {out}/runs --out {out}  (and --from-step 10000 into {out}/from-10k)
 ```
 
-- runs: {len(done)} finished of {len(runs)} started (the protocol has {protocol_size}); unfinished runs are not in the tables
+- runs: {len(done)} finished of {len(runs)} started (the protocol has {protocol_size}{reference}); unfinished runs are not in the tables
 - reedrl commits of the runs: {", ".join(c[:12] for c in commits)}
 - machine: {cpu}, {os.cpu_count()} logical cores, {platform.platform()}, Python {platform.python_version()}
 - compute: {hours:.2f} h of run wall time summed over the finished runs; with 2 runs at a time (1 thread

@@ -1,4 +1,5 @@
-"""The committed cpu-mini report regenerates, file for file, from the committed run logs."""
+"""The committed CPU-protocol reports (cpu-mini, cpu-mini-spr) regenerate, file for file, from
+the committed run logs."""
 
 from pathlib import Path
 
@@ -7,7 +8,8 @@ import pytest
 from reedrl.interfaces.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
-RESULTS = Path("benchmarks/results/cpu-mini")  # relative: report.md names the runs folder as given
+RESULTS = Path("benchmarks/results")  # relative: report.md names the runs folder as given
+PROTOCOLS = ("cpu-mini", "cpu-mini-spr")
 TEXT_SUFFIXES = {".md", ".csv", ".tex"}
 
 
@@ -15,13 +17,15 @@ def committed_text_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.suffix in TEXT_SUFFIXES and p.name != "COMMAND.md")
 
 
+@pytest.mark.parametrize("protocol", PROTOCOLS)
 @pytest.mark.parametrize("subdir, extra", [(".", []), ("from-10k", ["--from-step", "10000"])])
-def test_cpu_mini_tables_regenerate_identically(subdir, extra, tmp_path, monkeypatch, capsys):
+def test_cpu_protocol_tables_regenerate_identically(protocol, subdir, extra, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(REPO)
-    expected_dir = RESULTS / subdir
-    if not (RESULTS / "runs").is_dir():
-        pytest.skip("no committed cpu-mini runs in this checkout")
-    assert main(["report", str(RESULTS / "runs"), "--out", str(tmp_path), *extra]) == 0
+    results = RESULTS / protocol
+    expected_dir = results / subdir
+    if not (results / "runs").is_dir():
+        pytest.skip(f"no committed {protocol} runs in this checkout")
+    assert main(["report", str(results / "runs"), "--out", str(tmp_path), *extra]) == 0
     expected = committed_text_files(expected_dir)
     assert {p.name for p in expected} >= {
         "normalized_returns.md", "final_returns.csv", "stability.csv", "aggregates.csv", "probability_of_improvement.md",
