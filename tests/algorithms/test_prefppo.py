@@ -109,17 +109,17 @@ def eval_rows(run):
         return [(r["step"], r["eval_return"], r["feedback_used"]) for r in csv.DictReader(f)]
 
 
-@pytest.mark.parametrize("aux,bonus", [("reed-contrastive", "none"), ("none", "rune")])
-def test_prefppo_on_walker_through_the_cli_resumes_after_sigkill_as_the_uninterrupted_run(tmp_path, aux, bonus):
+def test_prefppo_on_walker_through_the_cli_resumes_after_sigkill_as_the_uninterrupted_run(tmp_path):
+    """PrefPPO + contrastive REED + RUNE: the agent, the observation statistics, the store and
+    REED's heads all come back from the checkpoint."""
     out = tmp_path / "runs"
-    args = [*PPO_ARGS, "--aux", aux, "--bonus", bonus, "--set", "reed.epochs=1", "--set", "reed.batch_size=64"]
+    args = [*PPO_ARGS, "--aux", "reed-contrastive", "--bonus", "rune", "--set", "reed.epochs=1", "--set", "reed.batch_size=64"]
     reference = run_cli("train", "walker-walk", *args, "--out", str(out), "--name", "ref", timeout=600)
     assert reference.returncode == 0, reference.stderr[-2000:]
     with open(out / "ref" / "sessions.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["step"]) for r in rows] == [300, 600]  # logs sessions like PEBBLE
-    if aux != "none":
-        assert all(np.isfinite(float(r["reed/holdout_top1"])) for r in rows)
+    assert all(np.isfinite(float(r["reed/holdout_top1"])) for r in rows)
 
     victim = out / "victim"
     process = start_cli("train", "walker-walk", *args, "--out", str(out), "--name", "victim")
