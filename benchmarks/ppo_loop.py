@@ -6,9 +6,9 @@ Not a test: ``python benchmarks/ppo_loop.py`` (``--quick``: one rollout per figu
   AsyncVectorEnv over 32 walker envs with zero actions (why ``prefppo.vector_env`` is ``sync``);
 - ``ppo``, ``prefppo`` and ``prefppo+reed-contrastive``: environment steps/s of the whole loop
   (collection, GAE, the PPO update; PrefPPO: r_hat at collection, its sessions and REED's SPR
-  epochs) from the loop's own step events, over ``--rollouts`` rollouts of 32 envs x 500 steps
-  after a warm-up rollout. PrefPPO's unsupervised phase is shortened to one rollout so that the
-  window holds r_hat-phase rollouts and a session.
+  epochs) from the loop's own events, over ``--rollouts`` rollouts of 32 envs x 500 steps after
+  a warm-up of the two rollouts of the unsupervised phase (and PrefPPO's first session); each
+  measured PrefPPO rollout is followed by a session (K = one rollout).
 
 Against Stable-Baselines3's PPO at the same settings: ``../shared/bench/sb3/side_by_side.sh --only
 ppo`` measures both sides in one invocation (run it on an idle machine; figures of different
@@ -58,8 +58,10 @@ def vector_env_rate(cls: type, steps: int) -> float:
 
 def loop_rate(algo: str, aux: str, rollouts: int) -> dict[str, float]:
     """Env steps/s of the loop after its first (warm-up) rollout."""
-    overrides = {"threads": 2, "eval_every": 10**9, "checkpoint_every": 10**9, "prefppo.unsup_steps": 16_000,
-                 "pebble.session_every": 16_000, "steps": 16_000 * (rollouts + 1)}
+    # Warm-up: the two rollouts of the unsupervised phase (walker's first complete episodes end at
+    # 32k); then ``rollouts`` measured rollouts, each followed by a session (K = one rollout).
+    overrides = {"threads": 2, "eval_every": 10**9, "checkpoint_every": 10**9, "prefppo.unsup_steps": 32_000,
+                 "pebble.session_every": 16_000, "steps": 32_000 + 16_000 * rollouts}
     if algo == "prefppo":
         overrides |= {"pebble.feedback": 50 * rollouts, "pebble.queries_per_session": 50}  # a session per rollout
     config = resolve_config(TASK, algo=algo, aux=aux, overrides=overrides)
@@ -68,13 +70,13 @@ def loop_rate(algo: str, aux: str, rollouts: int) -> dict[str, float]:
         marks: dict[int, float] = {}
 
         def emit(name: str, state: PrefPPOState, data: dict) -> None:
-            if name == "update":
+            if name in ("update", "session"):  # the first session follows the warm-up's last update
                 marks[state.step] = time.perf_counter()
 
         PrefPPOLoop(parts, PrefPPOState(), emit).run()
         parts.envs.close()
-    # from the end of the warm-up update to the end of the last update
-    start, end = marks[16_000], marks[16_000 * (rollouts + 1)]
+    # from the end of the warm-up (the first session included) to the end of the last update
+    start, end = marks[32_000], marks[32_000 + 16_000 * rollouts]
     return {"env_steps_per_s": 16_000 * rollouts / (end - start), "seconds": end - start, "rollouts": rollouts}
 
 
