@@ -104,7 +104,7 @@ class PrefPPOConfig:
     clip_obs: float = 10.0
     """Normalised observations are clipped to +-clip_obs (SB3 ``VecNormalize`` default)."""
     vector_env: str = "sync"
-    """``sync`` (one process; measured faster on 2 cores: 1,414 against 1,127 walker steps/s
+    """``sync`` (one process; measured faster on 2 cores: 1,756 against 1,428 walker steps/s
     at 32 envs) or ``async`` (a process per env)."""
 
     def __post_init__(self) -> None:
