@@ -34,8 +34,9 @@ import numpy as np
 import torch
 
 from reedrl.agents import SACAgent, StateEntropyReward
+from reedrl.algorithms.evaluation import evaluate_policy, maybe_evaluate
 from reedrl.algorithms.hooks import LoopHook, RewardTrainer
-from reedrl.algorithms.session import FeedbackSession
+from reedrl.algorithms.session import FeedbackSession, session_for
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.data.transitions import TransitionBatch
@@ -110,14 +111,7 @@ class PebbleLoop:
         self.parts, self.state, self.emit = parts, state, callback
         self.update_metrics_every = update_metrics_every
         self.config = parts.config
-        self.session: FeedbackSession | None = None
-        if parts.learns_reward:
-            assert parts.reward_model is not None and parts.reward_trainer is not None and parts.teacher is not None
-            assert parts.sampler is not None and parts.preferences is not None
-            self.session = FeedbackSession(
-                parts.config.pebble, parts.reward_model, parts.reward_trainer, parts.teacher, parts.sampler,
-                parts.preferences, parts.hooks, parts.rngs, parts.config.reward.batch_size,
-            )
+        self.session: FeedbackSession | None = session_for(parts)
         self._device_states: torch.Tensor | None = None
         self._device_states_len = 0
 
@@ -270,28 +264,10 @@ class PebbleLoop:
         self.emit("session", s, metrics)
 
     def _maybe_evaluate(self, final: bool = False) -> None:
-        s, cfg = self.state, self.config
-        due = s.step >= (s.evaluations + 1) * cfg.eval_every
-        if not due and not (final and s.evaluations * cfg.eval_every < s.step):
-            return
-        returns, successes = self.evaluate()
-        s.evaluations = max(s.evaluations + 1, s.step // cfg.eval_every)
-        s.last_eval_return = float(np.mean(returns))
-        s.last_eval_success = float(np.mean(successes))
-        self.emit("eval", s, {"returns": returns, "successes": successes})
+        maybe_evaluate(self.state, self.config, self.evaluate, self.emit, final)
 
     def evaluate(self) -> tuple[np.ndarray, np.ndarray]:
         """``eval_episodes`` deterministic episodes: ground-truth returns and success flags."""
-        p, cfg = self.parts, self.config
-        returns, successes = [], []
-        for episode in range(cfg.eval_episodes):
-            obs, _ = p.eval_env.reset(seed=derive_seed(cfg.seed, "eval", self.state.evaluations, episode))
-            total, success, done = 0.0, 0.0, False
-            while not done:
-                obs, reward, terminated, truncated, info = p.eval_env.step(p.agent.act(obs, deterministic=True))
-                total += float(reward)
-                success = max(success, float(info.get("success", 0.0)))
-                done = terminated or truncated
-            returns.append(total)
-            successes.append(success)
-        return np.asarray(returns), np.asarray(successes)
+        agent = self.parts.agent
+        return evaluate_policy(self.parts.eval_env, lambda obs: agent.act(obs, deterministic=True), self.config,
+                               self.state.evaluations)

@@ -44,8 +44,9 @@ import torch
 
 from reedrl.agents import PPOAgent, StateEntropyReward
 from reedrl.agents.ppo import PPORollout
+from reedrl.algorithms.evaluation import evaluate_policy, maybe_evaluate
 from reedrl.algorithms.hooks import LoopHook, RewardTrainer
-from reedrl.algorithms.session import FeedbackSession
+from reedrl.algorithms.session import FeedbackSession, session_for
 from reedrl.data.episode_staging import EpisodeStaging
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
@@ -182,14 +183,7 @@ class PrefPPOLoop:
         if not state.env_episodes:
             state.env_episodes = [0] * n
         self.staging = EpisodeStaging(parts.buffer, n)
-        self.session: FeedbackSession | None = None
-        if parts.learns_reward:
-            assert parts.reward_model is not None and parts.reward_trainer is not None and parts.teacher is not None
-            assert parts.sampler is not None and parts.preferences is not None
-            self.session = FeedbackSession(
-                self.config.pebble, parts.reward_model, parts.reward_trainer, parts.teacher, parts.sampler,
-                parts.preferences, parts.hooks, parts.rngs, self.config.reward.batch_size,
-            )
+        self.session: FeedbackSession | None = session_for(parts)
         self._returns = np.zeros(n)
         self._successes = np.zeros(n)
 
@@ -346,30 +340,13 @@ class PrefPPOLoop:
         self.emit("session", s, metrics)
 
     def _maybe_evaluate(self, final: bool = False) -> None:
-        s, cfg = self.state, self.config
-        due = s.step >= (s.evaluations + 1) * cfg.eval_every
-        if not due and not (final and s.evaluations * cfg.eval_every < s.step):
-            return
-        returns, successes = self.evaluate()
-        s.evaluations = max(s.evaluations + 1, s.step // cfg.eval_every)
-        s.last_eval_return = float(np.mean(returns))
-        s.last_eval_success = float(np.mean(successes))
-        self.emit("eval", s, {"returns": returns, "successes": successes})
+        maybe_evaluate(self.state, self.config, self.evaluate, self.emit, final)
 
     def evaluate(self) -> tuple[np.ndarray, np.ndarray]:
         """``eval_episodes`` deterministic episodes (frozen observation statistics)."""
-        p, cfg = self.parts, self.config
-        returns, successes = [], []
-        for episode in range(cfg.eval_episodes):
-            obs, _ = p.eval_env.reset(seed=derive_seed(cfg.seed, "eval", self.state.evaluations, episode))
-            total, success, done = 0.0, 0.0, False
-            while not done:
-                policy_obs = p.obs_normalizer(np.asarray(obs, np.float32)[None])
-                action = p.agent.act(policy_obs, deterministic=True).actions[0]
-                obs, reward, terminated, truncated, info = p.eval_env.step(action)
-                total += float(reward)
-                success = max(success, float(info.get("success", 0.0)))
-                done = terminated or truncated
-            returns.append(total)
-            successes.append(success)
-        return np.asarray(returns), np.asarray(successes)
+        p = self.parts
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            return p.agent.act(p.obs_normalizer(np.asarray(obs, np.float32)[None]), deterministic=True).actions[0]
+
+        return evaluate_policy(p.eval_env, act, self.config, self.state.evaluations)

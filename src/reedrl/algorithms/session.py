@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -35,6 +35,9 @@ from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
 from reedrl.teachers.base import Teacher
 
+if TYPE_CHECKING:
+    from reedrl.experiments.config import RunConfig
+
 
 class FeedbackCounters(Protocol):
     """The loop state a session reads and advances (PEBBLE's and PrefPPO's states have these)."""
@@ -44,6 +47,34 @@ class FeedbackCounters(Protocol):
     feedback_used: int
     feedback_labelled: int
     reward_accuracy: float
+
+
+class PreferenceComponents(Protocol):
+    """What a loop's components hold for its sessions (PEBBLE's and PrefPPO's components)."""
+
+    config: RunConfig
+    reward_model: RewardEnsemble | None
+    reward_trainer: RewardTrainer | None
+    teacher: Teacher | None
+    sampler: QuerySampler | None
+    preferences: PreferenceDataset | None
+    hooks: list[LoopHook]
+    rngs: dict[str, np.random.Generator]
+
+    @property
+    def learns_reward(self) -> bool: ...
+
+
+def session_for(parts: PreferenceComponents) -> FeedbackSession | None:
+    """The feedback session over a loop's components; None when the loop learns no reward."""
+    if not parts.learns_reward:
+        return None
+    assert parts.reward_model is not None and parts.reward_trainer is not None and parts.teacher is not None
+    assert parts.sampler is not None and parts.preferences is not None
+    return FeedbackSession(
+        parts.config.pebble, parts.reward_model, parts.reward_trainer, parts.teacher, parts.sampler,
+        parts.preferences, parts.hooks, parts.rngs, parts.config.reward.batch_size,
+    )
 
 
 class FeedbackSession:
