@@ -1,0 +1,174 @@
+"""Clips of a query's two segments, rendered on demand from stored simulator states.
+
+Nothing is rendered while training: the replay buffer keeps each step's simulator state
+(``physics.get_state()`` on DMC: qpos, qvel, act; 18 float64 for walker) when the teacher is
+human, the trainer posts each query with its segments' states, and the labelling server renders
+a query's two clips the first time they are asked for (and the next query's while the current
+one is labelled), into ``RUN/human/clips/``. Files there are named by query id and side only,
+so no part of a request ever becomes a path.
+
+Video: H.264 (libx264, yuv420p, ``+faststart``) MP4 through imageio-ffmpeg's bundled ffmpeg,
+which every browser plays (OpenCV wheels often lack an H.264 encoder); ``clip_size`` square
+(256 by default), at a fixed ``fps`` (a walker segment lasts 1.25 s in real time: too short to
+judge, so clips play slower and the page says by how much).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from reedrl.errors import ReedrlError
+from reedrl.human.store import LabelStore
+
+StateCapture = Callable[[Any], np.ndarray]
+"""Reads the simulator state of an env ``(P,)`` float64, for the replay buffer."""
+
+
+class ClipError(ReedrlError):
+    """A clip that cannot be made (no ffmpeg, a task without simulator states)."""
+
+
+def ffmpeg_exe() -> str:
+    """The ffmpeg binary imageio-ffmpeg uses; a one-line error when there is none."""
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise ClipError("the human teacher needs the reedrl[human] extra: pip install 'reedrl[human]'") from None
+    try:
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError as exc:
+        raise ClipError(f"ffmpeg is unavailable ({exc}); reinstall imageio-ffmpeg or set IMAGEIO_FFMPEG_EXE") from None
+
+
+def encode_mp4(frames: np.ndarray, path: Path, fps: float) -> None:
+    """``frames (T, H, W, 3) uint8`` -> H.264 MP4 at ``path`` (written to a temporary name,
+    then renamed, so a reader never sees half a file)."""
+    import imageio_ffmpeg
+
+    frames = np.ascontiguousarray(frames, dtype=np.uint8)
+    assert frames.ndim == 4 and frames.shape[-1] == 3, frames.shape
+    height, width = frames.shape[1:3]
+    ffmpeg_exe()
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp.mp4")
+    writer = imageio_ffmpeg.write_frames(
+        str(temporary), (width, height), fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=None,
+        macro_block_size=1, ffmpeg_log_level="error",
+        output_params=["-preset", "veryfast", "-crf", "23", "-movflags", "+faststart", "-threads", "1"],
+    )
+    writer.send(None)
+    for frame in frames:
+        writer.send(frame)
+    writer.close()
+    os.replace(temporary, path)
+
+
+# ---------------------------------------------------------------------- per-suite states
+def state_capture(task: str) -> StateCapture:
+    """How to read ``task``'s simulator state from its env (see :func:`state_dim`)."""
+    suite = task.partition("/")[0]
+    if suite == "dmc":
+        return lambda env: np.array(env.unwrapped.dmc_env.physics.get_state(), dtype=np.float64)
+    if suite == "toy":
+        return lambda env: np.array(env.unwrapped._position, dtype=np.float64)
+    raise ClipError(f"the human teacher renders clips of dmc/ and toy/ tasks only, not {task}")
+
+
+def state_dim(task: str, env: Any) -> int:
+    """Size of one simulator state of ``task`` (``env`` is any env of it)."""
+    return int(state_capture(task)(env).shape[0])
+
+
+class Renderer:
+    """Frames of simulator states: ``render(states (l, P)) -> (l, size, size, 3) uint8``."""
+
+    def __init__(self, task: str, size: int, episode_length: int | None = None) -> None:
+        self.task, self.size = task, size
+        self.suite = task.partition("/")[0]
+        self._env: Any = None
+        self._episode_length = episode_length
+        if self.suite not in ("dmc", "toy"):
+            raise ClipError(f"the human teacher renders clips of dmc/ and toy/ tasks only, not {task}")
+
+    def render(self, states: np.ndarray) -> np.ndarray:
+        states = np.asarray(states, np.float64)
+        if self.suite == "toy":
+            return np.stack([_toy_frame(state, self.size) for state in states])
+        if self._env is None:
+            os.environ.setdefault("MUJOCO_GL", "egl")
+            from reedrl.envs import make_env
+
+            self._env = make_env(self.task, seed=0, episode_length=self._episode_length)
+        physics = self._env.unwrapped.dmc_env.physics
+        frames = []
+        for state in states:
+            with physics.reset_context():  # set_state, then mj_forward: positions of bodies and cameras
+                physics.set_state(state)
+            frames.append(physics.render(self.size, self.size, camera_id=0))
+        return np.stack(frames)
+
+
+def _toy_frame(state: np.ndarray, size: int) -> np.ndarray:
+    """The point of the toy task as a white square on grey, its goal as a green one."""
+    frame = np.full((size, size, 3), 60, np.uint8)
+
+    def square(xy: np.ndarray, color: tuple[int, int, int]) -> None:
+        col, row = ((np.clip(xy, -1, 1) + 1) / 2 * (size - 1)).astype(int)
+        row = size - 1 - row
+        r = max(1, size // 24)
+        frame[max(0, row - r) : row + r + 1, max(0, col - r) : col + r + 1] = color
+
+    square(np.array([0.5, -0.5]), (40, 200, 40))
+    square(state[:2], (250, 250, 250))
+    return frame
+
+
+class ClipCache:
+    """Renders and caches the two clips of each query (one worker thread: a GL context stays
+    on the thread that made it, and two renders at once would only share two cores)."""
+
+    def __init__(self, store: LabelStore, folder: Path, renderer: Renderer, fps: float) -> None:
+        self.store, self.folder, self.renderer, self.fps = store, Path(folder), renderer, fps
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="clips")
+        self._futures: dict[int, Future[None]] = {}
+        self._lock = threading.Lock()
+
+    def path(self, query_id: int, segment: int) -> Path:
+        assert isinstance(query_id, int) and segment in (1, 2)
+        return self.folder / f"q{query_id:08d}-{segment}.mp4"
+
+    def prefetch(self, query_id: int) -> Future[None]:
+        """Start rendering ``query_id``'s clips in the background (no-op when done or under way)."""
+        with self._lock:
+            future = self._futures.get(query_id)
+            if future is None or (future.done() and future.exception() is not None):
+                future = self._pool.submit(self._render, query_id)
+                self._futures[query_id] = future
+            return future
+
+    def get(self, query_id: int, segment: int, timeout: float = 120.0) -> Path:
+        """The clip of the query's first (1) or second (2) segment, rendered if need be."""
+        path = self.path(query_id, segment)
+        if not path.is_file():
+            self.prefetch(query_id).result(timeout=timeout)
+        return path
+
+    def _render(self, query_id: int) -> None:
+        if self.path(query_id, 1).is_file() and self.path(query_id, 2).is_file():
+            return
+        arrays = self.store.arrays(query_id)
+        for segment in (1, 2):
+            states = arrays.get(f"physics_{segment}")
+            if states is None:
+                raise ClipError(f"query {query_id} was stored without simulator states: it has no clip")
+            encode_mp4(self.renderer.render(states), self.path(query_id, segment), self.fps)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)

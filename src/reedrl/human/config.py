@@ -1,0 +1,82 @@
+"""Settings of the human teacher and its labelling server (``--set human.KEY=VALUE``).
+
+Pure dataclass: importing it needs none of the ``reedrl[human]`` extra, so every run's config
+carries it (runs with a synthetic teacher ignore it).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import re
+from dataclasses import dataclass
+
+from reedrl.errors import ConfigError
+
+MODES = ("wait", "async")
+"""``wait``: a session blocks until its M queries are answered (or ``max_wait`` passes);
+``async``: the queries are posted, training goes on with the current reward, and the answers
+are picked up at the next session (rl-teacher's way)."""
+
+_HOST = re.compile(r"^[A-Za-z0-9.:\-]{1,253}$")
+
+
+@dataclass(frozen=True)
+class HumanConfig:
+    """How a person labels the run's queries in the browser (used with ``pebble.teacher=human``)."""
+
+    mode: str = "wait"
+    """``wait`` (default) or ``async``: see :data:`MODES`."""
+    host: str = "127.0.0.1"
+    """Address the labelling server binds. A non-loopback address needs a token (generated
+    and printed once when ``token`` is empty)."""
+    port: int = 8765
+    """TCP port of the labelling server (0: a free one, printed)."""
+    token: str = ""
+    """Access token of the page (``?token=`` once, then an HttpOnly cookie). Empty: none on
+    loopback, a generated one on any other host."""
+    max_wait: float = 0.0
+    """``wait`` mode: seconds a session waits for its answers before it goes on with those
+    it has (0: no limit). The missing ones stay posted and are picked up later."""
+    progress_every: float = 30.0
+    """Seconds between the "waiting for N labels at URL (k/M)" log lines."""
+    lease_s: float = 120.0
+    """Seconds a query stays leased to the labeller it was shown to (renewed while shown)."""
+    redundancy: int = 1
+    """Labellers asked per query (k); with k > 1 the label is the mean of their non-skip
+    answers and the page's statistics show their agreement."""
+    clip_size: int = 256
+    """Height and width of each segment's video, pixels."""
+    fps: float = 25.0
+    """Frame rate the clips play at (shown on the page with the slow-down against real time)."""
+    instruction: str = ""
+    """Text shown above the clips (empty: a default naming the task)."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"human.mode {self.mode!r}; valid choices: {', '.join(MODES)}")
+        if not isinstance(self.host, str) or not _HOST.match(self.host):
+            raise ConfigError(f"human.host must be a host name or IP address, got {self.host!r}")
+        if isinstance(self.port, bool) or not isinstance(self.port, int) or not 0 <= self.port <= 65535:
+            raise ConfigError(f"human.port must be an integer in [0, 65535], got {self.port!r}")
+        if self.token and not re.fullmatch(r"[A-Za-z0-9_\-]{16,128}", self.token):
+            raise ConfigError("human.token must be 16-128 characters of [A-Za-z0-9_-]")
+        for name in ("max_wait", "progress_every", "lease_s", "fps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0 or (name != "max_wait" and value == 0):
+                raise ConfigError(f"human.{name} must be a positive number, got {value!r}")
+        if isinstance(self.redundancy, bool) or not isinstance(self.redundancy, int) or not 1 <= self.redundancy <= 10:
+            raise ConfigError(f"human.redundancy must be an integer in [1, 10], got {self.redundancy!r}")
+        if isinstance(self.clip_size, bool) or not isinstance(self.clip_size, int) or not 16 <= self.clip_size <= 1024:
+            raise ConfigError(f"human.clip_size must be an integer in [16, 1024], got {self.clip_size!r}")
+        if len(self.instruction) > 500:
+            raise ConfigError("human.instruction must be at most 500 characters")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` only accepts connections from this machine."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False

@@ -1,0 +1,304 @@
+"""The labelling server: one FastAPI app over a run's :class:`~reedrl.human.store.LabelStore`.
+
+Routes (JSON unless said otherwise):
+
+- ``GET /``: the labelling page (``?token=`` once when a token is set: it is swapped for an
+  HttpOnly, SameSite=Strict cookie and the page reloads without it);
+- ``GET /api/health``: liveness, no data;
+- ``GET /api/state``: instruction, frame rates, progress of the newest session, statistics;
+- ``POST /api/next`` ``{labeller}``: lease a query (or ``{"query": null}``: nothing to label);
+- ``GET /api/clip/{query_id}/{left|right}``: a clip (MP4, Range requests answered with 206);
+- ``POST /api/answer`` ``{query_id, labeller, choice, client_id, ms, replays}``;
+- ``POST /api/undo`` ``{labeller}``: take back the labeller's last answer while its query is open.
+
+Security (none of it optional): the server binds 127.0.0.1 unless told otherwise and refuses a
+non-loopback address without a token; the token is compared in constant time; the Host header
+must name an allowed host (DNS rebinding); a request with a foreign ``Origin`` or
+``Sec-Fetch-Site: cross-site`` is refused and no CORS header is ever sent; a POST must be JSON
+and carry ``X-Reedrl: 1`` (a cross-site form cannot set it); bodies are capped at
+:data:`MAX_BODY` bytes and validated (choices from a fixed set, bounded numbers, names by
+pattern); clips are looked up by integer query id, so no request names a file; nothing from a
+request is evaluated. Tokens are never logged.
+"""
+
+import hmac
+import os
+import socket
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+from reedrl.errors import ConfigError, ReedrlError
+from reedrl.human.config import is_loopback
+from reedrl.human.store import LABELLER, LabelStore, StoreError
+
+MAX_BODY = 2048
+"""Largest request body accepted, bytes (an answer is about 150)."""
+COOKIE = "reedrl_token"
+TOKEN_ENV = "REEDRL_HUMAN_TOKEN"
+"""The token reaches a server process through this variable, never its command line."""
+
+
+class ServerError(ReedrlError):
+    """A server that cannot start (extra missing, port taken, no token on an exposed host)."""
+
+
+def require_extra() -> None:
+    """One-line error when the ``reedrl[human]`` extra is not installed."""
+    missing = []
+    for module in ("fastapi", "uvicorn", "imageio_ffmpeg"):
+        try:
+            __import__(module)
+        except ImportError:
+            missing.append(module)
+    if missing:
+        raise ServerError(f"the human teacher needs the reedrl[human] extra ({', '.join(missing)} missing): pip install 'reedrl[human]'")
+
+
+def check_port(host: str, port: int) -> None:
+    """One-line error when ``host:port`` cannot be bound (taken, or not an address here)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((host, port))
+        except OSError as exc:
+            raise ServerError(f"human.port={port}: cannot listen on {host}:{port} ({exc.strerror or exc}); choose another --port") from None
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind((host, 0))
+        return int(probe.getsockname()[1])
+
+
+@dataclass
+class ServerSettings:
+    """What the app needs besides the store and the clips."""
+
+    token: str | None = None
+    allowed_hosts: tuple[str, ...] = ("127.0.0.1", "localhost", "[::1]")
+    instruction: str = ""
+    fps: float = 25.0
+    real_fps: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
+    """The FastAPI app. ``clips`` has ``get(query_id, segment) -> Path`` and ``prefetch(query_id)``
+    (:class:`reedrl.human.clips.ClipCache`)."""
+    from fastapi import FastAPI, Request
+    from fastapi.responses import (
+        FileResponse,
+        HTMLResponse,
+        JSONResponse,
+        RedirectResponse,
+        Response,
+    )
+    from pydantic import BaseModel, ConfigDict, Field
+
+    labeller_field = Field(pattern=LABELLER.pattern)
+
+    class NextBody(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        labeller: str = labeller_field
+
+    class AnswerBody(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        query_id: int = Field(ge=1, le=2**62)
+        labeller: str = labeller_field
+        choice: Literal["left", "right", "equal", "skip"]
+        client_id: str = Field(pattern=r"^[A-Za-z0-9\-]{8,64}$")
+        ms: int | None = Field(default=None, ge=0, le=86_400_000)
+        replays: int = Field(default=0, ge=0, le=10_000)
+
+    app = FastAPI(docs_url=None, redoc_url=None, openapi_url=None)
+    page = resources.files("reedrl.human").joinpath("static/label.html").read_text()
+    allowed = {host.lower() for host in settings.allowed_hosts}
+    token = settings.token
+
+    def host_of(value: str) -> str:
+        value = value.strip().lower()
+        if value.startswith("["):
+            return value[: value.find("]") + 1]
+        return value.rsplit(":", 1)[0] if value.count(":") == 1 else value
+
+    def authorised(request: Request) -> bool:
+        if token is None:
+            return True
+        given = request.cookies.get(COOKIE) or request.headers.get("x-reedrl-token") or ""
+        return hmac.compare_digest(given.encode(), token.encode())
+
+    @app.middleware("http")
+    async def guard(request: Request, call_next: Any) -> Any:
+        if host_of(request.headers.get("host", "")) not in allowed:
+            return JSONResponse({"detail": "host not allowed"}, status_code=403)
+        origin = request.headers.get("origin")
+        if origin is not None and host_of(origin.split("://", 1)[-1]) != host_of(request.headers.get("host", "")):
+            return JSONResponse({"detail": "cross-origin requests are refused"}, status_code=403)
+        if request.headers.get("sec-fetch-site") == "cross-site":
+            return JSONResponse({"detail": "cross-site requests are refused"}, status_code=403)
+        path = request.url.path
+        if path not in ("/", "/api/health") and not authorised(request):
+            return JSONResponse({"detail": "missing or wrong token"}, status_code=401)
+        if request.method == "POST":
+            length = request.headers.get("content-length")
+            if length is None or not length.isdigit():
+                return JSONResponse({"detail": "a POST needs a Content-Length"}, status_code=411)
+            if int(length) > MAX_BODY:
+                return JSONResponse({"detail": f"body larger than {MAX_BODY} bytes"}, status_code=413)
+            if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
+                return JSONResponse({"detail": "a POST body must be application/json"}, status_code=415)
+            if request.headers.get("x-reedrl") != "1":
+                return JSONResponse({"detail": "a POST needs the X-Reedrl: 1 header"}, status_code=403)
+        response = await call_next(request)
+        response.headers["X-Content-Type-Options"] = "nosniff"
+        response.headers["Referrer-Policy"] = "no-referrer"
+        response.headers["X-Frame-Options"] = "DENY"
+        return response
+
+    @app.exception_handler(StoreError)
+    async def store_error(request: Request, exc: StoreError) -> Any:
+        return JSONResponse({"detail": str(exc)}, status_code=exc.status)
+
+    @app.get("/")
+    def index(request: Request) -> Any:
+        given = request.query_params.get("token")
+        if token is not None and given is not None:
+            if not hmac.compare_digest(given.encode(), token.encode()):
+                return Response("wrong token", status_code=401, media_type="text/plain")
+            response = RedirectResponse("/", status_code=303)
+            response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
+            return response
+        if not authorised(request):
+            return Response("this labelling server needs its token: open the URL it printed (…/?token=…)",
+                            status_code=401, media_type="text/plain")
+        return HTMLResponse(page, headers={"Cache-Control": "no-store", "Content-Security-Policy":
+                                           "default-src 'self'; style-src 'self' 'unsafe-inline'; script-src 'unsafe-inline'; media-src 'self'"})
+
+    @app.get("/api/health")
+    def health() -> dict[str, Any]:
+        return {"ok": True}
+
+    @app.get("/api/state")
+    def state() -> dict[str, Any]:
+        return {
+            "instruction": settings.instruction,
+            "fps": settings.fps,
+            "real_fps": settings.real_fps,
+            "progress": store.progress(),
+            "agreement": store.agreement(),
+            "trainer": store.meta().get("trainer_status", "unknown"),
+        }
+
+    @app.post("/api/next")
+    def next_query(body: NextBody) -> dict[str, Any]:
+        shown = store.next_query(body.labeller)
+        if shown is None:
+            return {"query": None, "progress": store.progress()}
+        clips.prefetch(shown.query_id)
+        following = store.peek_next(body.labeller, shown.query_id)
+        if following is not None:
+            clips.prefetch(following)  # rendered while this one is labelled
+        return {
+            "query": {
+                "id": shown.query_id,
+                "session": shown.session,
+                "index": shown.index,
+                "session_size": shown.session_size,
+                "session_answered": shown.session_answered,
+                "left": f"/api/clip/{shown.query_id}/left",
+                "right": f"/api/clip/{shown.query_id}/right",
+            }
+        }
+
+    @app.get("/api/clip/{query_id}/{side}")
+    def clip(query_id: int, side: Literal["left", "right"]) -> Any:
+        row = store.query_row(query_id)  # NotFound -> 404
+        first_on_left = not row["swapped"]
+        segment = 1 if (side == "left") == first_on_left else 2
+        path = clips.get(query_id, segment)
+        return FileResponse(path, media_type="video/mp4", headers={"Cache-Control": "private, max-age=3600"})
+
+    @app.post("/api/answer")
+    def answer(body: AnswerBody) -> dict[str, Any]:
+        stored, created = store.answer(body.query_id, body.labeller, body.choice, body.client_id, body.ms, body.replays)
+        # The store has committed: only now is the answer acknowledged.
+        return {"ok": True, "created": created, "answer": stored, "progress": store.progress()}
+
+    @app.post("/api/undo")
+    def undo(body: NextBody) -> dict[str, Any]:
+        return {"ok": True, "query_id": store.undo(body.labeller)}
+
+    return app
+
+
+# ---------------------------------------------------------------------- running one
+def open_run(run_dir: Path, lease_s: float | None = None) -> tuple[LabelStore, Any, ServerSettings]:
+    """The store, clip cache and settings of ``run_dir``'s labelling (``RUN/human/``)."""
+    from reedrl.human.clips import ClipCache, Renderer
+
+    folder = Path(run_dir) / "human"
+    path = folder / "labels.sqlite"
+    if not path.is_file():
+        raise ServerError(f"{run_dir} has no labelling store ({path}): train it with --teacher human")
+    store = LabelStore(path)
+    meta = store.meta()
+    if lease_s is not None:
+        store.lease_s = lease_s
+    elif "lease_s" in meta:
+        store.lease_s = float(meta["lease_s"])
+    renderer = Renderer(meta["task"], int(meta.get("clip_size", 256)), meta.get("episode_length"))
+    fps = float(meta.get("fps", 25.0))
+    clips = ClipCache(store, folder / "clips", renderer, fps)
+    settings = ServerSettings(instruction=meta.get("instruction", ""), fps=fps, real_fps=meta.get("real_fps"))
+    return store, clips, settings
+
+
+def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
+          parent_pid: int | None = None, announce: Any = None) -> None:
+    """Run the labelling server of ``run_dir`` in the foreground until it is stopped."""
+    require_extra()
+    import uvicorn
+
+    if not is_loopback(host) and not token:
+        raise ServerError(f"--host {host} is not a loopback address: it needs a token (--token, or human.token)")
+    check_port(host, port)
+    store, clips, settings = open_run(run_dir)
+    settings.token = token or None
+    settings.allowed_hosts = tuple({*settings.allowed_hosts, host if ":" not in host else f"[{host}]"})
+    app = create_app(store, clips, settings)
+    if parent_pid is not None:
+        threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
+    if announce is not None:
+        announce(host, port)
+    uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False)).run()
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """A server started by a trainer ends with it (also when the trainer is SIGKILLed)."""
+    while True:
+        if os.getppid() != parent_pid:
+            os._exit(0)
+        time.sleep(0.5)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m reedrl.human.server RUN_DIR HOST PORT [PARENT_PID]`` (the trainer's child;
+    the token comes in :data:`TOKEN_ENV`)."""
+    args = sys.argv[1:] if argv is None else argv
+    try:
+        serve(Path(args[0]), args[1], int(args[2]), os.environ.get(TOKEN_ENV) or None,
+              parent_pid=int(args[3]) if len(args) > 3 else None)
+    except (ReedrlError, ConfigError) as exc:
+        print(f"reedrl: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,101 @@
+"""Shared pieces of the human-labelling tests: a toy store, a server process, a browser."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+
+from reedrl.data.segments import SegmentPairs, Segments
+from reedrl.human.store import LabelStore, PostedQuery
+
+SRC = Path(__file__).resolve().parents[2] / "src"
+LENGTH = 8
+
+
+def toy_pair(rng: np.random.Generator, start_1: int, start_2: int) -> tuple[SegmentPairs, np.ndarray, np.ndarray]:
+    """One toy query: two segments of LENGTH steps with positions as states."""
+
+    def segment(start: int) -> tuple[Segments, np.ndarray]:
+        positions = rng.uniform(-1, 1, size=(LENGTH, 2))
+        rewards = -np.linalg.norm(positions - np.array([0.5, -0.5]), axis=1)
+        seg = Segments(positions[None].astype(np.float32), rng.uniform(-1, 1, (1, LENGTH, 2)).astype(np.float32),
+                       rewards[None].astype(np.float32), np.array([start], np.int64))
+        return seg, positions
+
+    first, physics_1 = segment(start_1)
+    second, physics_2 = segment(start_2)
+    return SegmentPairs(first, second), physics_1, physics_2
+
+
+def make_store(run_dir: Path, queries: int = 4, session: int = 0, needed: int = 1, seed: int = 0,
+               lease_s: float = 120.0) -> LabelStore:
+    """A toy run's labelling store with one session of ``queries`` queries (as a trainer posts them)."""
+    store = LabelStore(run_dir / "human" / "labels.sqlite", lease_s=lease_s)
+    store.set_meta(task="toy/point-reach", clip_size=32, fps=10.0, instruction="Which point gets closer to the green goal?",
+                   real_fps=10.0, episode_length=50, lease_s=lease_s)
+    post_session(store, session, queries, needed=needed, seed=seed)
+    return store
+
+
+def post_session(store: LabelStore, session: int, queries: int, needed: int = 1, seed: int = 0) -> list[int]:
+    rng = np.random.default_rng(seed + 1000 * session)
+    posted = []
+    for index in range(queries):
+        pair, p1, p2 = toy_pair(rng, 100 * session + 2 * index, 100 * session + 2 * index + 1)
+        posted.append(PostedQuery(session, index, 1000 * session, pair, p1, p2, swapped=bool(index % 2)))
+    return store.post(posted, needed=needed)
+
+
+def start_server(run_dir: Path, port: int, token: str | None = None, host: str = "127.0.0.1") -> subprocess.Popen:
+    """``python -m reedrl.human.server`` in its own process group; waits until it answers."""
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    env.pop("REEDRL_HUMAN_TOKEN", None)
+    if token:
+        env["REEDRL_HUMAN_TOKEN"] = token
+    process = subprocess.Popen([sys.executable, "-m", "reedrl.human.server", str(run_dir), host, str(port)], env=env,
+                               start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    wait_healthy(f"http://{host}:{port}", process)
+    return process
+
+
+def wait_healthy(url: str, process: subprocess.Popen | None = None, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process is not None and process.poll() is not None:
+            out = process.stdout.read().decode() if process.stdout else ""
+            raise RuntimeError(f"server exited with {process.returncode}: {out}")
+        try:
+            with urllib.request.urlopen(url + "/api/health", timeout=1) as response:
+                if json.load(response).get("ok"):
+                    return
+        except OSError:
+            time.sleep(0.1)
+    raise TimeoutError(f"no server at {url}")
+
+
+def kill(process: subprocess.Popen) -> None:
+    """SIGKILL a process started in its own group, and its children."""
+    if process.poll() is None:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    process.wait(timeout=10)
+
+
+def chromium_path() -> str | None:
+    """Debian's Chromium (or REEDRL_CHROMIUM), None when there is none."""
+    for candidate in (os.environ.get("REEDRL_CHROMIUM"), "/usr/lib/chromium/chromium", shutil.which("chromium"),
+                      shutil.which("chromium-browser")):
+        if candidate and Path(candidate).is_file():
+            return candidate
+    return None
