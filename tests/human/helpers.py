@@ -99,3 +99,61 @@ def chromium_path() -> str | None:
         if candidate and Path(candidate).is_file():
             return candidate
     return None
+
+
+# A short PEBBLE run on a real DMC task: two sessions of four queries of 10-step segments.
+HUMAN_TINY = [
+    "--algo", "pebble", "--steps", "500", "--no-progress", "--sampler", "uniform",
+    "--set", "episode_length=100",
+    "--set", "eval_every=500",
+    "--set", "eval_episodes=1",
+    "--set", "checkpoint_every=100",
+    "--set", "sac.hidden_units=32",
+    "--set", "sac.batch_size=32",
+    "--set", "pebble.num_seed_steps=100",
+    "--set", "pebble.num_unsup_steps=100",
+    "--set", "pebble.feedback=8",
+    "--set", "pebble.queries_per_session=4",
+    "--set", "pebble.session_every=200",
+    "--set", "pebble.segment_length=10",
+    "--set", "pebble.reset_updates=5",
+    "--set", "pebble.reward_probe_size=0",
+    "--set", "reward.max_epochs=5",
+    "--set", "threads=1",
+    "--set", "human.clip_size=64",
+    "--set", "human.fps=20",
+]
+
+
+def oracle_choice(store: LabelStore, query_id: int) -> str:
+    """What the oracle teacher answers, as an on-screen choice (the test reads the true
+    rewards from the store; the page never shows them)."""
+    arrays = store.arrays(query_id)
+    swapped = bool(store.query_row(query_id)["swapped"])
+    r1, r2 = float(arrays["true_rewards_1"].astype(np.float64).sum()), float(arrays["true_rewards_2"].astype(np.float64).sum())
+    if r1 == r2:
+        return "equal"
+    first_wins = r1 > r2
+    return "left" if first_wins != swapped else "right"
+
+
+def start_train(out: Path, name: str, *args: str) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    return subprocess.Popen([sys.executable, "-m", "reedrl", "train", *args, "--out", str(out), "--name", name],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def wait_for_store(run_dir: Path, queries: int, process: subprocess.Popen | None = None, timeout: float = 180.0) -> LabelStore:
+    """The run's store once it holds ``queries`` queries."""
+    path = run_dir / "human" / "labels.sqlite"
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process is not None and process.poll() is not None:
+            raise RuntimeError(f"trainer exited with {process.returncode}: {process.stderr.read()[-3000:] if process.stderr else ''}")
+        if path.is_file():
+            store = LabelStore(path)
+            if len(store._read("SELECT id FROM query")) >= queries:
+                return store
+            store.close()
+        time.sleep(0.2)
+    raise TimeoutError(f"{path} never held {queries} queries")

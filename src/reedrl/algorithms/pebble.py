@@ -91,6 +91,9 @@ class LoopComponents:
     render_frame: Callable[[gym.Env], np.ndarray] | None = None
     """Renders the training env's current state as a uint8 frame, when the reward model sees
     frames (``reward.obs=pixels``); None otherwise."""
+    capture_state: Callable[[gym.Env], np.ndarray] | None = None
+    """Reads the training env's simulator state, stored with each transition, when queries are
+    shown to a person as clips (``pebble.teacher=human``); None otherwise."""
 
     @property
     def learns_reward(self) -> bool:
@@ -168,6 +171,7 @@ class PebbleLoop:
                     self.emit("update", s, metrics)
 
             # ---------------------------------------------------- step the environment
+            sim_state = p.capture_state(p.env) if p.capture_state is not None else None  # the state of obs
             next_obs, true_reward, terminated, truncated, info = p.env.step(action)
             bonus = 0.0
             next_frame = p.render_frame(p.env) if p.render_frame is not None else None
@@ -187,7 +191,7 @@ class PebbleLoop:
             else:
                 reward = 0.0  # overwritten by the relabel after the first session
             done = terminated or truncated
-            p.buffer.add(obs, action, reward, float(true_reward), next_obs, terminated, done, frame, next_frame, bonus)
+            p.buffer.add(obs, action, reward, float(true_reward), next_obs, terminated, done, frame, next_frame, bonus, sim_state)
             episode_return += float(true_reward)
             episode_success = max(episode_success, float(info.get("success", 0.0)))
             obs, frame = next_obs, next_frame

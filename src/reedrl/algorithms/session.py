@@ -33,7 +33,7 @@ from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.queries import make_sampler
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
-from reedrl.teachers.base import Teacher
+from reedrl.teachers.base import QueryContext, QueryTeacher, Teacher
 
 if TYPE_CHECKING:
     from reedrl.experiments.config import RunConfig
@@ -136,7 +136,7 @@ class FeedbackSession:
         index = sampler.select(
             candidates, num_queries, self.rngs["sampler"], self.reward_model.preference_probabilities, self._labelled_pairs()
         )
-        labels = self._label(state, candidates.subset(index))
+        labels = self._label(state, candidates.subset(index), buffer)
         training = time.perf_counter()
 
         state.feedback_used += num_queries
@@ -185,14 +185,19 @@ class FeedbackSession:
 
         return SegmentPairs(segments(obs_1, act_1), segments(obs_2, act_2))
 
-    def _label(self, state: FeedbackCounters, queries: SegmentPairs) -> np.ndarray:
+    def _label(self, state: FeedbackCounters, queries: SegmentPairs, buffer: ReplayBuffer) -> np.ndarray:
         """Labels for ``queries``: stored ones (from before a crash) first, the teacher for the rest.
 
         A synthetic teacher is asked for the whole session even when some labels are stored, so
         its random stream advances as in the uninterrupted run; a costly (human) teacher is only
-        asked for the missing ones.
+        asked for the missing ones. A :class:`QueryTeacher` (a person, ``reedrl.human``) keeps
+        each answer durable itself and returns the answered pairs the log lacks.
         """
         teacher, preferences = self.teacher, self.preferences
+        if isinstance(teacher, QueryTeacher):
+            pairs, labels = teacher.label_queries(queries, QueryContext(state.sessions, state.step, buffer, preferences))
+            preferences.append(pairs, labels, step=state.step, session=state.sessions, teacher=teacher.name)
+            return labels
         stored = preferences.session_labels(state.sessions)
         num_stored = min(len(stored), len(queries))
         if num_stored == len(queries) and teacher.costly:

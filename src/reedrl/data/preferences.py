@@ -276,6 +276,10 @@ class PreferenceDataset:
         order = np.argsort(self._columns["query_indices"].values[where], kind="stable")
         return self._columns["labels"].values[where[order]].copy()
 
+    def start_index_pairs(self) -> np.ndarray:
+        """``(num_queries, 2)`` int64 buffer start indices of every stored query's two segments."""
+        return np.stack([self._columns["start_indices_1"].values, self._columns["start_indices_2"].values], axis=1)
+
     def training_arrays(
         self, frames: bool = False
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -48,6 +48,10 @@ class ReplayBuffer:
     With ``bonuses=True`` it keeps a per-transition reward bonus next to ``rewards`` (RUNE's
     ensemble std), written by ``add`` and rewritten with the rewards by
     :meth:`relabel_with_bonus`; how much of it the agent sees is the loop's choice.
+
+    With ``sim_state_dim`` it keeps each step's simulator state ``(sim_state_dim,)`` float64
+    (the state of ``obs``, e.g. DMC's ``physics.get_state()``) in :attr:`sim_states`, so a
+    query's clips can be rendered later (the human teacher, :mod:`reedrl.human.clips`).
     """
 
     def __init__(
@@ -57,6 +61,7 @@ class ReplayBuffer:
         capacity: int,
         frame_shape: tuple[int, ...] | None = None,
         bonuses: bool = False,
+        sim_state_dim: int | None = None,
     ) -> None:
         if capacity <= 0:
             raise ConfigError(f"replay capacity must be positive, got {capacity}")
@@ -71,6 +76,9 @@ class ReplayBuffer:
         self.true_rewards = np.zeros(capacity, dtype=np.float32)
         self.terminated = np.zeros(capacity, dtype=np.float32)
         self.bonuses: np.ndarray | None = np.zeros(capacity, dtype=np.float32) if bonuses else None
+        self.sim_states: np.ndarray | None = (
+            np.zeros((capacity, sim_state_dim), dtype=np.float64) if sim_state_dim is not None else None
+        )
         self.total_added = 0
         # Complete episodes as (global index of first step, length); global = count since creation.
         self._episodes: list[tuple[int, int]] = []
@@ -92,12 +100,14 @@ class ReplayBuffer:
         frame: np.ndarray | None = None,
         next_frame: np.ndarray | None = None,
         bonus: float = 0.0,
+        sim_state: np.ndarray | None = None,
     ) -> None:
         """Store one transition; ``episode_end`` (terminated or truncated) closes the episode.
 
         With a frame store: ``frame`` is the uint8 frame of ``obs`` (required) and
         ``next_frame`` that of ``next_obs``, kept only when the episode ends here (otherwise
-        the next transition's ``frame`` is it) and then required.
+        the next transition's ``frame`` is it) and then required. With simulator states,
+        ``sim_state`` is that of ``obs`` (required).
         """
         if self.frames is not None:
             if frame is None or (episode_end and next_frame is None):
@@ -112,6 +122,10 @@ class ReplayBuffer:
         self.terminated[i] = terminated
         if self.bonuses is not None:
             self.bonuses[i] = bonus
+        if self.sim_states is not None:
+            if sim_state is None:
+                raise ValueError("this buffer stores simulator states: add needs sim_state")
+            self.sim_states[i] = sim_state
         self.total_added += 1
         if episode_end:
             self._episodes.append((self._episode_start, self.total_added - self._episode_start))
@@ -213,6 +227,14 @@ class ReplayBuffer:
             frames=None if self.frames is None else self.frames.frames(index),
         )
 
+    def segment_sim_states(self, start_indices: np.ndarray, length: int) -> np.ndarray:
+        """Simulator states ``(N, length, sim_state_dim)`` of the segments starting at ring
+        indices ``start_indices`` ``(N,)`` (as :meth:`sample_segments` returns them)."""
+        if self.sim_states is None:
+            raise ValueError("this buffer stores no simulator states (ReplayBuffer(..., sim_state_dim=P))")
+        index = (np.asarray(start_indices, np.int64)[:, None] + np.arange(length)[None, :]) % self.capacity
+        return self.sim_states[index]
+
     def future_pairs(self, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Ring indices ``(i, j)`` of every stored transition whose state k steps later is in
         the same episode: ``obs[i]``, ``actions[i]`` -> ``next_obs[j]`` with ``j = i + k - 1``.
@@ -251,6 +273,8 @@ class ReplayBuffer:
                 save_ring_array(directory, name, getattr(self, name)[:size], self.capacity, self.total_added, since)
         if self.bonuses is not None:  # relabelled with the rewards: saved whole like them
             np.save(directory / "bonuses.npy", self.bonuses[:size])
+        if self.sim_states is not None:  # written once per row, like obs
+            save_ring_array(directory, "sim_states", self.sim_states[:size], self.capacity, self.total_added, since)
         meta = {
             "obs_dim": self.obs_dim,
             "act_dim": self.act_dim,
@@ -260,6 +284,8 @@ class ReplayBuffer:
             "episode_start": self._episode_start,
             "bonuses": self.bonuses is not None,
         }
+        if self.sim_states is not None:
+            meta["sim_state_dim"] = int(self.sim_states.shape[1])
         (directory / "meta.json").write_text(json.dumps(meta))
         if self.frames is not None:
             self.frames.save(directory / "frames", previous / "frames" if since is not None else None)
@@ -268,8 +294,9 @@ class ReplayBuffer:
     def load(cls, directory: Path) -> ReplayBuffer:
         meta = json.loads((directory / "meta.json").read_text())
         # Buffers saved before bonuses existed have no "bonuses" key.
-        buffer = cls(meta["obs_dim"], meta["act_dim"], meta["capacity"], bonuses=bool(meta.get("bonuses", False)))
-        for name in _ARRAYS + (("bonuses",) if buffer.bonuses is not None else ()):
+        buffer = cls(meta["obs_dim"], meta["act_dim"], meta["capacity"], bonuses=bool(meta.get("bonuses", False)),
+                     sim_state_dim=meta.get("sim_state_dim"))
+        for name in _ARRAYS + (("bonuses",) if buffer.bonuses is not None else ()) + (("sim_states",) if buffer.sim_states is not None else ()):
             load_ring_array(directory, name, getattr(buffer, name))
         buffer.total_added = meta["total_added"]
         buffer._episodes = [tuple(e) for e in meta["episodes"]]

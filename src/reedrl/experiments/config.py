@@ -17,6 +17,7 @@ from reedrl.agents.state_entropy import StateEntropyConfig
 from reedrl.algorithms.config import PebbleConfig, PrefPPOConfig
 from reedrl.envs.pixels import PixelConfig
 from reedrl.errors import ConfigError
+from reedrl.human.config import HumanConfig
 from reedrl.reed.config import REEDConfig
 from reedrl.rewards import RewardModelConfig
 from reedrl.rewards.rune import RuneConfig
@@ -85,6 +86,8 @@ class RunConfig:
     rune: RuneConfig = field(default_factory=RuneConfig)
     pixels: PixelConfig = field(default_factory=PixelConfig)
     """Rendering of the frames a pixel reward model sees (used with ``reward.obs=pixels``)."""
+    human: HumanConfig = field(default_factory=HumanConfig)
+    """The labelling server and waiting of ``pebble.teacher=human`` (ignored otherwise)."""
     reward_from: str | None = None
     """Reward reuse (paper App. H.2): a finished run directory whose final learned reward is
     frozen and trains this run's SAC from scratch (needs ``algo=sac``). None: ground truth."""

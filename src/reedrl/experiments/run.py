@@ -41,6 +41,7 @@ from reedrl.experiments.reward_reuse import (
     write_reward_source,
 )
 from reedrl.experiments.rundir import RunDirectory
+from reedrl.human.config import HUMAN_TEACHER
 from reedrl.queries import make_sampler
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble
@@ -72,14 +73,17 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
     # A pixel reward model sees frames of the training env; the policy still acts on state.
     frames = pixel_envs.frame_shape(config.task, config.pixels.size) if pixels else None
     agent = SACAgent(obs_dim, act_dim, config.sac, device=device, generator=torch_generator(config.seed, "sac", device=device))
+    capture_state, sim_state_dim = _human_state_capture(config, env)
     parts = LoopComponents(
         config=config,
         env=env,
         eval_env=eval_env,
         agent=agent,
-        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, frame_shape=frames, bonuses=config.bonus != "none"),
+        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, frame_shape=frames, bonuses=config.bonus != "none",
+                            sim_state_dim=sim_state_dim),
         device=device,
         rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
+        capture_state=capture_state,
     )
     if config.reward_from is not None:
         parts.frozen_reward = load_frozen_reward(config, device, frames)
@@ -147,15 +151,37 @@ def preference_parts(
     return PreferenceParts(
         reward_model=reward_model,
         reward_trainer=PreferenceRewardTrainer(reward_model, config.reward, rng=numpy_generator(config.seed, "reward-trainer")),
-        teacher=make_teacher(
-            pebble.teacher, segment_length=pebble.segment_length, episode_length=episode_length,
-            seed=derive_seed(config.seed, "teacher"), **pebble.teacher_overrides,
-        ),
+        teacher=_make_run_teacher(config, run_dir, episode_length),
         sampler=make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier),
         preferences=preferences,
         hooks=hooks,
         bonus=RuneBonus(config.rune) if config.bonus == "rune" else None,
     )
+
+
+# ---------------------------------------------------------------------- the human teacher
+def _make_run_teacher(config: RunConfig, run_dir: RunDirectory, episode_length: int) -> Teacher:
+    """The run's teacher: a B-Pref synthetic preset, or a person in the browser (``human``)."""
+    pebble = config.pebble
+    if pebble.teacher == HUMAN_TEACHER:
+        from reedrl.human.teacher import HumanTeacher
+
+        return HumanTeacher.for_run(config, run_dir.path)
+    return make_teacher(
+        pebble.teacher, segment_length=pebble.segment_length, episode_length=episode_length,
+        seed=derive_seed(config.seed, "teacher"), **pebble.teacher_overrides,
+    )
+
+
+def _human_state_capture(config: RunConfig, env: Any) -> tuple[Any, int | None]:
+    """``(capture, state size)`` of the simulator state the buffer keeps for clips, only
+    with the human teacher: other runs store nothing more."""
+    if not (config.algo == "pebble" and config.pebble.teacher == HUMAN_TEACHER):
+        return None, None
+    from reedrl.human.clips import state_capture
+
+    capture = state_capture(config.task)
+    return capture, int(capture(env).shape[0])
 
 
 def build_ppo_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> PrefPPOComponents:
@@ -336,6 +362,8 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
     finally:
         bar.close()
         logger.close()
+        if (close_teacher := getattr(parts.teacher, "close", None)) is not None:
+            close_teacher()  # the human teacher's labelling server
     if parts.reward_model is not None:
         save_reward_model(run_dir.path, parts.reward_model)
     summary = {
@@ -396,11 +424,16 @@ def check_components(config: RunConfig) -> None:
                 f"prefppo.unsup_steps={config.prefppo.unsup_steps}: the first feedback session (step {first}, "
                 f"{first // config.prefppo.num_envs} steps per env) needs a complete episode ({episode_length} steps) before it"
             )
-        make_teacher(
-            pebble.teacher,
-            segment_length=pebble.segment_length,
-            episode_length=episode_length,
-            seed=0,
-            **pebble.teacher_overrides,
-        )
+        if pebble.teacher == HUMAN_TEACHER:
+            from reedrl.human.teacher import check_human
+
+            check_human(config.task, config.algo, config.human)
+        else:
+            make_teacher(
+                pebble.teacher,
+                segment_length=pebble.segment_length,
+                episode_length=episode_length,
+                seed=0,
+                **pebble.teacher_overrides,
+            )
         make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 
 from reedrl.errors import ConfigError
 
+HUMAN_TEACHER = "human"
+"""``pebble.teacher`` of a run labelled by people (``reedrl train TASK --teacher human``)."""
+
 MODES = ("wait", "async")
 """``wait``: a session blocks until its M queries are answered (or ``max_wait`` passes);
 ``async``: the queries are posted, training goes on with the current reward, and the answers

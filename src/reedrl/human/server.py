@@ -201,8 +201,7 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
         if shown is None:
             return {"query": None, "progress": store.progress()}
         clips.prefetch(shown.query_id)
-        following = store.peek_next(body.labeller, shown.query_id)
-        if following is not None:
+        for following in store.peek_next(shown.query_id, count=2):
             clips.prefetch(following)  # rendered while this one is labelled
         return {
             "query": {
@@ -270,7 +269,10 @@ def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str |
     check_port(host, port)
     store, clips, settings = open_run(run_dir)
     settings.token = token or None
-    settings.allowed_hosts = tuple({*settings.allowed_hosts, host if ":" not in host else f"[{host}]"})
+    names = {host if ":" not in host else f"[{host}]"}
+    if not is_loopback(host):  # what a labeller on another machine types
+        names |= {socket.gethostname(), socket.getfqdn()}
+    settings.allowed_hosts = tuple(sorted({*settings.allowed_hosts, *names}))
     app = create_app(store, clips, settings)
     if parent_pid is not None:
         threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()

@@ -352,15 +352,15 @@ class LabelStore:
                 )
             return self._shown(db, query_id)
 
-    def peek_next(self, labeller: str, after: int) -> int | None:
-        """The query that would probably be shown after ``after`` (to render its clips ahead)."""
+    def peek_next(self, after: int, count: int = 1) -> list[int]:
+        """The ``count`` queries likely shown after ``after`` (to render their clips ahead)."""
         rows = self._read(
             "SELECT q.id FROM query q WHERE q.closed = 0 AND q.id != ? AND NOT EXISTS"
             " (SELECT 1 FROM answer a WHERE a.query = q.id) AND NOT EXISTS (SELECT 1 FROM lease l WHERE l.query = q.id)"
-            " ORDER BY q.session, q.idx, q.id LIMIT 1",
-            (after,),
+            " ORDER BY q.session, q.idx, q.id LIMIT ?",
+            (after, count),
         )
-        return rows[0][0] if rows else None
+        return [row[0] for row in rows]
 
     def answer(
         self, query_id: int, labeller: str, choice: str, client_id: str, ms: int | None = None, replays: int = 0,

@@ -1,4 +1,4 @@
-"""``reedrl`` command line: ``train``, ``train --resume``, ``tasks``, ``preferences``, ``sweep``, ``report``.
+"""``reedrl`` command line: ``train``, ``train --resume``, ``tasks``, ``preferences``, ``sweep``, ``report``, ``label``.
 
 Bad input (unknown names, impossible configs, unusable run directories) prints one line
 ``reedrl: error: ...`` and exits with code 2 without writing anything.
@@ -41,7 +41,8 @@ def _parser() -> argparse.ArgumentParser:
         "RGB for DMC, grayscale for MetaWorld; the policy still acts on state; MUJOCO_GL defaults to egl)",
     )
     train.add_argument("--profile", default="paper", help="preset bundle: paper (default), bpref (B-Pref's PrefPPO settings) or demo (a few CPU minutes)")
-    train.add_argument("--teacher", help="synthetic teacher: oracle, mistake, noisy, skip, myopic, equal")
+    train.add_argument("--teacher", help="synthetic teacher: oracle, mistake, noisy, skip, myopic, equal; "
+                       "or human (label in the browser; --set human.mode=async, human.host=..., human.port=...)")
     train.add_argument("--sampler", help="query sampler: uniform, disagreement, entropy, kcenter, ...")
     train.add_argument("--feedback", type=int, help="total query budget (M follows the paper's table)")
     train.add_argument("--reward-from", metavar="RUN_DIR", help="reward reuse: train SAC (--algo sac) on the frozen learned reward of a finished run")
@@ -72,6 +73,12 @@ def _parser() -> argparse.ArgumentParser:
     prefs = sub.add_parser("preferences", help="summarise (and export) a run's preference labels")
     prefs.add_argument("run_dir", help="a run directory")
     prefs.add_argument("--export", metavar="FILE.npz", help="write every query and label to one .npz file")
+
+    label = sub.add_parser("label", help="serve a run's queries for labelling in the browser (a running or finished --teacher human run)")
+    label.add_argument("run_dir", help="a run directory trained with --teacher human")
+    label.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; any other needs --token)")
+    label.add_argument("--port", type=int, default=8765, help="TCP port (default 8765)")
+    label.add_argument("--token", help="access token (default: none on loopback, generated and printed otherwise)")
 
     report = sub.add_parser("report", help="tables and figures (normalised returns, curves, stability, reuse) of runs")
     report.add_argument("runs_dir", help="folder searched (recursively) for run directories")
@@ -218,6 +225,10 @@ def _main(args: argparse.Namespace) -> int:
             return _preferences(args)
         if args.command == "report":
             return _report_runs(args)
+        if args.command == "label":
+            from reedrl.human.cli import label_command
+
+            return label_command(Path(args.run_dir), args.host, args.port, args.token)
         if args.command == "sweep":
             from reedrl.experiments.sweep_runner import sweep_command
 

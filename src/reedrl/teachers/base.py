@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from reedrl.data.preferences import PreferenceDataset
+    from reedrl.data.replay import ReplayBuffer
+    from reedrl.data.segments import SegmentPairs
 
 
 @runtime_checkable
@@ -36,4 +42,33 @@ class Teacher(Protocol):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` returned; the label stream then continues exactly."""
+        ...
+
+
+@dataclass(frozen=True)
+class QueryContext:
+    """What a :class:`QueryTeacher` sees of the session that asks it."""
+
+    session: int
+    step: int
+    buffer: ReplayBuffer
+    """The loop's buffer (the human teacher reads the segments' simulator states from it)."""
+    preferences: PreferenceDataset
+    """The durable log: what is in it is never returned again."""
+
+
+@runtime_checkable
+class QueryTeacher(Protocol):
+    """A teacher that labels the queries themselves rather than their rewards: a person who
+    watches clips (:class:`reedrl.human.teacher.HumanTeacher`). The feedback session asks it
+    instead of :meth:`Teacher.label`.
+
+    Its labels need not belong to this session's queries: a person may answer after the
+    session moved on (``human.mode=async``), so it returns the labelled pairs the log lacks.
+    """
+
+    def label_queries(self, queries: SegmentPairs, context: QueryContext) -> tuple[SegmentPairs, np.ndarray]:
+        """Ask ``queries`` ``(M pairs)``; return ``(pairs, labels (N,))``: every answered pair
+        not yet in ``context.preferences`` (this session's and earlier ones'), labels as
+        :class:`Teacher`'s."""
         ...

@@ -1,0 +1,253 @@
+"""The ``human`` teacher: a person labels each session's queries in the browser.
+
+It plugs into the one feedback session (:class:`reedrl.algorithms.session.FeedbackSession`)
+as a :class:`~reedrl.teachers.base.QueryTeacher`. At each session it
+
+1. posts the M queries, with each segment's simulator states for its clips, to the labelling
+   store (``RUN/human/labels.sqlite``); a query's key is (session, index, start indices), so a
+   resumed trainer that selects the same queries again finds the answers given before the
+   crash and only the unanswered ones are asked;
+2. ``human.mode=wait``: waits until they are answered (or ``human.max_wait``), logging the URL
+   and progress every ``human.progress_every`` s and restarting the server if it died;
+   ``human.mode=async``: goes on at once (except at the first session: there is no reward to
+   train on before the first labels, so it waits as rl-teacher does);
+3. returns every answered query the durable preference log lacks, this session's and any
+   earlier one's answered late, and closes them (no more undo). The log is the truth for
+   "already returned", so a crash between the store and the log neither loses nor
+   duplicates a label.
+
+The trainer runs the labelling server as a child process (``python -m
+reedrl.human.server``) in its own session; it ends when the trainer ends, also on SIGKILL
+(it watches its parent), and a resumed trainer starts it again on the same port.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from reedrl.data.segments import SegmentPairs, Segments
+from reedrl.errors import ConfigError
+from reedrl.human.clips import ffmpeg_exe, state_capture
+from reedrl.human.config import HumanConfig, is_loopback
+from reedrl.human.server import TOKEN_ENV, ServerError, check_port, free_port, require_extra
+from reedrl.human.store import LabelStore, PostedQuery
+from reedrl.teachers.base import QueryContext
+from reedrl.utils.rng import derive_seed
+
+Log = Callable[[str], None]
+
+
+def _stderr(message: str) -> None:
+    print(f"reedrl: {message}", file=sys.stderr, flush=True)
+
+
+def default_instruction(task: str) -> str:
+    short = task.split("/", 1)[-1]
+    return f"Task {short}: which of the two clips does it better? Judge the whole clip."
+
+
+def real_fps(task: str, env: Any) -> float | None:
+    """Simulator steps per second of real time (DMC: 1 / control timestep), for the page."""
+    if task.startswith("dmc/"):
+        return 1.0 / float(env.unwrapped.dmc_env.control_timestep())
+    return None
+
+
+def check_human(task: str, algo: str, config: HumanConfig) -> None:
+    """Fail before a run is written: the extra, ffmpeg, a renderable task, the loop, the port."""
+    require_extra()
+    ffmpeg_exe()
+    state_capture(task)
+    if algo != "pebble":
+        raise ConfigError(f"pebble.teacher=human works with --algo pebble for now (PrefPPO's vector envs do not store simulator states yet), got algo={algo}")
+    if config.port:
+        check_port(config.host, config.port)
+
+
+class HumanTeacher:
+    """Labels queries by asking people in the browser (see the module docstring)."""
+
+    name = "human"
+    costly = True  # each label costs a person's time: never relabelled on resume
+
+    def __init__(
+        self,
+        config: HumanConfig,
+        run_dir: Path,
+        task: str,
+        segment_length: int,
+        seed: int,
+        episode_length: int | None = None,
+        fps_real: float | None = None,
+        log: Log = _stderr,
+        start_server: bool = True,
+    ) -> None:
+        require_extra()
+        ffmpeg_exe()
+        self.config, self.run_dir, self.task = config, Path(run_dir), task
+        self.segment_length, self.seed, self.log = segment_length, seed, log
+        self.store = LabelStore(self.run_dir / "human" / "labels.sqlite", lease_s=config.lease_s)
+        self.store.set_meta(
+            task=task, clip_size=config.clip_size, fps=config.fps, real_fps=fps_real, episode_length=episode_length,
+            instruction=config.instruction or default_instruction(task), lease_s=config.lease_s, mode=config.mode,
+            trainer_status="training",
+        )
+        self.token = config.token or (None if is_loopback(config.host) else secrets.token_urlsafe(24))
+        self.port = config.port or free_port(config.host)
+        self._server: subprocess.Popen | None = None
+        self._announced = False
+        if start_server:
+            self._ensure_server()
+
+    @classmethod
+    def for_run(cls, config: Any, run_dir: Path, log: Log = _stderr) -> HumanTeacher:
+        """The teacher of a run (``config``: its :class:`~reedrl.experiments.config.RunConfig`)."""
+        from reedrl.envs import make_env
+
+        env = make_env(config.task, seed=0, episode_length=config.episode_length)
+        return cls(config.human, run_dir, config.task, config.pebble.segment_length, config.seed,
+                   episode_length=config.episode_length, fps_real=real_fps(config.task, env), log=log)
+
+    # ------------------------------------------------------------------ the Teacher protocol
+    def label(self, rewards_1: np.ndarray, rewards_2: np.ndarray) -> np.ndarray:
+        raise TypeError("the human teacher labels queries (label_queries), not reward arrays")
+
+    def update_reference(self, mean_episode_return: float) -> None:
+        """People need no return threshold."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"teacher": "human"}  # the answers are in the store, not in checkpoints
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        pass
+
+    # ------------------------------------------------------------------ the QueryTeacher protocol
+    def label_queries(self, queries: SegmentPairs, context: QueryContext) -> tuple[SegmentPairs, np.ndarray]:
+        length = queries.first.length
+        physics_1 = context.buffer.segment_sim_states(queries.first.start_indices, length)
+        physics_2 = context.buffer.segment_sim_states(queries.second.start_indices, length)
+        posted = [
+            PostedQuery(
+                context.session, index, context.step, queries.subset(np.array([index])), physics_1[index], physics_2[index],
+                swapped=bool(derive_seed(self.seed, "human-swap", context.session, index) % 2),
+            )
+            for index in range(len(queries))
+        ]
+        ids = self.store.post(posted, needed=self.config.redundancy)
+        if self.config.mode == "wait" or context.session == 0:
+            self._wait(ids, context.session)
+        return self._collect(queries, context)
+
+    def close(self) -> None:
+        """Stop the labelling server (the store stays on disk)."""
+        self.store.set_meta(trainer_status="finished")
+        if self._server is not None and self._server.poll() is None:
+            self._server.terminate()
+            try:
+                self._server.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self._server.kill()
+        self._server = None
+
+    # ------------------------------------------------------------------ pieces
+    @property
+    def url(self) -> str:
+        host = f"[{self.config.host}]" if ":" in self.config.host else self.config.host
+        return f"http://{host}:{self.port}/"
+
+    @property
+    def _health_url(self) -> str:
+        host = self.config.host
+        local = is_loopback(host) or host in ("0.0.0.0", "::")
+        return f"http://127.0.0.1:{self.port}/api/health" if local else f"{self.url}api/health"
+
+    def _wait(self, ids: list[int], session: int) -> None:
+        self.store.set_meta(trainer_status="waiting")
+        started = last_log = time.monotonic()
+        self.log(f"session {session}: waiting for {len(ids)} labels at {self.url} (0/{len(ids)})")
+        while True:
+            done = len(self.store.done(ids))
+            if done == len(ids):
+                break
+            now = time.monotonic()
+            if self.config.max_wait and now - started >= self.config.max_wait:
+                self.log(f"session {session}: {done}/{len(ids)} labelled after human.max_wait={self.config.max_wait:g} s; "
+                         "going on, the rest stay posted")
+                break
+            if now - last_log >= self.config.progress_every:
+                last_log = now
+                self.log(f"session {session}: waiting for {len(ids) - done} labels at {self.url} ({done}/{len(ids)})")
+            self._ensure_server()
+            time.sleep(0.25)
+        self.store.set_meta(trainer_status="training")
+
+    def _collect(self, queries: SegmentPairs, context: QueryContext) -> tuple[SegmentPairs, np.ndarray]:
+        logged = {tuple(pair) for pair in context.preferences.start_index_pairs().tolist()}
+        fresh = []
+        for query_id in self.store.answered():
+            row = self.store.query_row(query_id)
+            if (row["start_1"], row["start_2"]) not in logged:
+                fresh.append(query_id)
+        pairs = [self.store.pair(query_id)[0] for query_id in fresh]
+        labels = np.array([self.store.label(query_id) for query_id in fresh], dtype=np.float64)
+        self.store.close_queries(fresh)
+        if not pairs:
+            return queries.subset(np.arange(0)), labels
+        return SegmentPairs(_concat([p.first for p in pairs]), _concat([p.second for p in pairs])), labels
+
+    def _ensure_server(self) -> None:
+        """Start the labelling server (again, when it died)."""
+        if self._server is not None and self._server.poll() is None:
+            return
+        if self._server is not None:
+            self.log(f"the labelling server exited ({self._server.returncode}); starting it again")
+        check_port(self.config.host, self.port)
+        env = dict(os.environ)
+        env.pop(TOKEN_ENV, None)
+        if self.token:
+            env[TOKEN_ENV] = self.token
+        env.setdefault("MUJOCO_GL", "egl")
+        log_path = self.run_dir / "human" / "server.log"
+        with open(log_path, "ab") as server_log:
+            self._server = subprocess.Popen(
+                [sys.executable, "-m", "reedrl.human.server", str(self.run_dir), self.config.host, str(self.port), str(os.getpid())],
+                env=env, stdout=server_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+            )
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if self._server.poll() is not None:
+                last = log_path.read_text(errors="replace").strip().splitlines()[-1:] or ["(no output)"]
+                raise ServerError(f"the labelling server did not start: {last[0].removeprefix('reedrl: error: ')}")
+            try:
+                with urllib.request.urlopen(self._health_url, timeout=1):
+                    break
+            except OSError:
+                time.sleep(0.1)
+        else:
+            raise ServerError(f"the labelling server did not answer on {self.url} within 60 s (see {log_path})")
+        if not self._announced:
+            self._announced = True
+            if self.token:  # printed once: the page swaps it for a cookie
+                self.log(f"label this run at {self.url}?token={self.token}")
+            else:
+                self.log(f"label this run at {self.url}")
+            if not is_loopback(self.config.host):
+                self.log(f"or from your machine over SSH: ssh -L {self.port}:localhost:{self.port} THIS_HOST, then http://localhost:{self.port}/")
+
+
+def _concat(segments: list[Segments]) -> Segments:
+    frames = None if segments[0].frames is None else np.concatenate([s.frames for s in segments])  # type: ignore[misc]
+    return Segments(
+        np.concatenate([s.obs for s in segments]), np.concatenate([s.actions for s in segments]),
+        np.concatenate([s.true_rewards for s in segments]), np.concatenate([s.start_indices for s in segments]), frames,
+    )
