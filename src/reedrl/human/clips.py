@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -96,16 +97,23 @@ class Renderer:
         if self.suite not in ("dmc", "toy"):
             raise ClipError(f"the human teacher renders clips of dmc/ and toy/ tasks only, not {task}")
 
-    def render(self, states: np.ndarray) -> np.ndarray:
-        states = np.asarray(states, np.float64)
-        if self.suite == "toy":
-            return np.stack([_toy_frame(state, self.size) for state in states])
+    def warm(self) -> None:
+        if self.suite == "dmc":
+            self._physics().render(self.size, self.size, camera_id=0)
+
+    def _physics(self) -> Any:
         if self._env is None:
             os.environ.setdefault("MUJOCO_GL", "egl")
             from reedrl.envs import make_env
 
             self._env = make_env(self.task, seed=0, episode_length=self._episode_length)
-        physics = self._env.unwrapped.dmc_env.physics
+        return self._env.unwrapped.dmc_env.physics
+
+    def render(self, states: np.ndarray) -> np.ndarray:
+        states = np.asarray(states, np.float64)
+        if self.suite == "toy":
+            return np.stack([_toy_frame(state, self.size) for state in states])
+        physics = self._physics()
         frames = []
         for state in states:
             with physics.reset_context():  # set_state, then mj_forward: positions of bodies and cameras
@@ -159,6 +167,26 @@ class ClipCache:
         if not path.is_file():
             self.prefetch(query_id).result(timeout=timeout)
         return path
+
+    def warm(self) -> None:
+        """Load the simulator and make the GL context now, on the render thread, so the first
+        clip asked for does not pay for them (~8 s for dm_control on a loaded 2-core machine)."""
+        self._pool.submit(self.renderer.warm)
+
+    def watch(self, ahead: int = 3, every: float = 1.0) -> None:
+        """Render the next ``ahead`` open queries as soon as the trainer posts them (a daemon
+        thread polling the store), before any page asks for them."""
+
+        def loop() -> None:
+            while True:
+                try:
+                    for query_id in self.store.peek_next(after=0, count=ahead):
+                        self.prefetch(query_id)
+                except Exception:  # noqa: BLE001 - a store busy or closed: try again later
+                    pass
+                time.sleep(every)
+
+        threading.Thread(target=loop, daemon=True, name="clips-watch").start()
 
     def _render(self, query_id: int) -> None:
         if self.path(query_id, 1).is_file() and self.path(query_id, 2).is_file():

@@ -274,6 +274,8 @@ def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str |
         names |= {socket.gethostname(), socket.getfqdn()}
     settings.allowed_hosts = tuple(sorted({*settings.allowed_hosts, *names}))
     app = create_app(store, clips, settings)
+    clips.warm()
+    clips.watch()
     if parent_pid is not None:
         threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
     if announce is not None:

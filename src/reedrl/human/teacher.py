@@ -211,7 +211,15 @@ class HumanTeacher:
             return
         if self._server is not None:
             self.log(f"the labelling server exited ({self._server.returncode}); starting it again")
-        check_port(self.config.host, self.port)
+        deadline = time.monotonic() + 10  # a killed trainer's server notices within 0.5 s and exits
+        while True:
+            try:
+                check_port(self.config.host, self.port)
+                break
+            except ServerError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.25)
         env = dict(os.environ)
         env.pop(TOKEN_ENV, None)
         if self.token:
