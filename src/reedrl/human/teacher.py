@@ -106,6 +106,7 @@ class HumanTeacher:
         self.port = config.port or free_port(config.host)
         self._server: subprocess.Popen | None = None
         self._announced = False
+        self._serves = start_server
         if start_server:
             self._ensure_server()
 
@@ -207,6 +208,8 @@ class HumanTeacher:
 
     def _ensure_server(self) -> None:
         """Start the labelling server (again, when it died)."""
+        if not self._serves:
+            return
         if self._server is not None and self._server.poll() is None:
             return
         if self._server is not None:
