@@ -321,12 +321,14 @@ class PreferenceDataset:
         obs_1, act_1, obs_2, act_2, labels = (self._columns[name].values[rows] for name in names)
         return obs_1, act_1, obs_2, act_2, labels
 
-    def export_npz(self, path: Path | str) -> None:
+    def export_npz(self, path: Path | str, extra: dict[str, np.ndarray] | None = None) -> None:
         """Write every stored query (skipped included) to one ``.npz`` file, atomically.
 
         Keys: obs_1, act_1, true_rewards_1, start_indices_1, the same with _2, labels, steps,
         sessions, query_indices, teachers (str per query), and obs_dim, act_dim, segment_length;
         a log with frames adds frames_1, frames_2 (uint8 ``(n, l, C, H, W)``) and frame_shape.
+        ``extra``: more per-query columns ``(num_queries, ...)`` (a human run's labellers and
+        timings, :func:`reedrl.human.export.answer_columns`).
         """
         path = Path(path)
         arrays: dict[str, Any] = {
@@ -339,6 +341,10 @@ class PreferenceDataset:
         )
         if self.frame_shape is not None:
             arrays["frame_shape"] = np.asarray(self.frame_shape, dtype=np.int64)
+        for name, column in (extra or {}).items():
+            if name in arrays or len(column) != self.num_queries:
+                raise ConfigError(f"export_npz: extra column {name!r} clashes or has {len(column)} rows, not {self.num_queries}")
+            arrays[name] = column
         temporary = path.with_name(path.name + ".tmp")
         with open(temporary, "wb") as f:
             np.savez(f, **arrays)

@@ -72,7 +72,11 @@ def _parser() -> argparse.ArgumentParser:
 
     prefs = sub.add_parser("preferences", help="summarise (and export) a run's preference labels")
     prefs.add_argument("run_dir", help="a run directory")
-    prefs.add_argument("--export", metavar="FILE.npz", help="write every query and label to one .npz file")
+    prefs.add_argument("--export", metavar="FILE.npz", help="write every query and label to one .npz file "
+                       "(a --teacher human run adds who answered each query, and how fast)")
+    prefs.add_argument("--teacher-fit", action="store_true",
+                       help="a --teacher human run: the B-Pref teacher scalars (beta, mistake rate, equal threshold, "
+                       "gamma) and the left/right bias that best explain each labeller")
 
     label = sub.add_parser("label", help="serve a run's queries for labelling in the browser (a running or finished --teacher human run)")
     label.add_argument("run_dir", help="a run directory trained with --teacher human")
@@ -179,8 +183,14 @@ def _preferences(args: argparse.Namespace) -> int:
     )
     if dataset.frame_shape is not None:
         print("with the frames of every segment step: " + "x".join(str(d) for d in dataset.frame_shape) + " uint8")
+    if args.teacher_fit:
+        from reedrl.human.cli import teacher_fit_command
+
+        teacher_fit_command(run_dir)
     if args.export:
-        dataset.export_npz(Path(args.export))
+        from reedrl.human.export import answer_columns
+
+        dataset.export_npz(Path(args.export), extra=answer_columns(run_dir.path, dataset))
         print(f"exported: {args.export}")
     return 0
 
