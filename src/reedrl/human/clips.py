@@ -15,7 +15,9 @@ judge, so clips play slower and the page says by how much).
 
 from __future__ import annotations
 
+import functools
 import os
+import subprocess
 import threading
 import time
 from collections.abc import Callable
@@ -36,16 +38,23 @@ class ClipError(ReedrlError):
     """A clip that cannot be made (no ffmpeg, a task without simulator states)."""
 
 
+@functools.cache
 def ffmpeg_exe() -> str:
-    """The ffmpeg binary imageio-ffmpeg uses; a one-line error when there is none."""
+    """The ffmpeg binary imageio-ffmpeg uses, checked to run; a one-line error otherwise."""
     try:
         import imageio_ffmpeg
     except ImportError:
         raise ClipError("the human teacher needs the reedrl[human] extra: pip install 'reedrl[human]'") from None
     try:
-        return imageio_ffmpeg.get_ffmpeg_exe()
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
     except RuntimeError as exc:
         raise ClipError(f"ffmpeg is unavailable ({exc}); reinstall imageio-ffmpeg or set IMAGEIO_FFMPEG_EXE") from None
+    try:
+        subprocess.run([exe, "-version"], capture_output=True, timeout=30, check=True)
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise ClipError(f"ffmpeg is unavailable: {exe} does not run ({exc.__class__.__name__}); "
+                        "reinstall imageio-ffmpeg or set IMAGEIO_FFMPEG_EXE") from None
+    return exe
 
 
 def encode_mp4(frames: np.ndarray, path: Path, fps: float) -> None:

@@ -1,0 +1,78 @@
+"""The human-labelling CLI: one-line errors (extra, ffmpeg, port, bad settings) and ``reedrl label``."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from reedrl.human.server import free_port
+from tests.human.helpers import SRC, kill, make_store, wait_healthy
+
+HUMAN = ["train", "toy/point-reach", "--teacher", "human", "--steps", "300",
+         "--set", "pebble.num_seed_steps=100", "--set", "pebble.num_unsup_steps=100",
+         "--set", "pebble.feedback=4", "--set", "pebble.queries_per_session=4"]
+
+
+def one_line_error(capsys: pytest.CaptureFixture[str], args: list[str], *fragments: str) -> None:
+    from reedrl.interfaces.cli import main
+
+    assert main(args) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("reedrl: error: "), lines
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+def test_missing_extra_ffmpeg_busy_port_and_bad_settings_are_one_line_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from reedrl.human.clips import ffmpeg_exe
+
+    args = [*HUMAN, "--out", str(tmp_path / "runs")]
+    with monkeypatch.context() as patch:
+        patch.setitem(sys.modules, "fastapi", None)  # as if the extra were not installed
+        one_line_error(capsys, args, "reedrl[human]", "fastapi")
+    with monkeypatch.context() as patch:
+        patch.setenv("IMAGEIO_FFMPEG_EXE", str(tmp_path / "no-ffmpeg"))
+        ffmpeg_exe.cache_clear()
+        one_line_error(capsys, args, "ffmpeg is unavailable")
+    ffmpeg_exe.cache_clear()
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        one_line_error(capsys, [*args, "--set", f"human.port={port}"], f"human.port={port}", "in use")
+    one_line_error(capsys, [*args, "--set", "human.mode=later"], "human.mode", "wait, async")
+    one_line_error(capsys, [*args, "--set", "human.redundancy=0"], "human.redundancy")
+    one_line_error(capsys, [*args, "--set", "human.host=0.0.0.0", "--set", "human.token=short"], "human.token")
+    assert not (tmp_path / "runs").exists()  # nothing written
+    one_line_error(capsys, ["label", str(tmp_path)], "no labelling store")
+
+
+def test_reedrl_label_serves_a_runs_store_and_an_exposed_host_needs_its_token(tmp_path: Path) -> None:
+    make_store(tmp_path, queries=2).close()
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL="egl")
+    process = subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--host", "0.0.0.0", "--port", str(port)],
+                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_healthy(f"http://127.0.0.1:{port}", process)
+        line = process.stdout.readline().strip()
+        assert line.startswith(f"label {tmp_path} at http://0.0.0.0:{port}/?token=")
+        token = line.rsplit("?token=", 1)[1]
+        assert len(token) >= 24
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/state")
+        assert refused.value.code == 401
+        request = urllib.request.Request(f"http://127.0.0.1:{port}/api/state", headers={"X-Reedrl-Token": token})
+        with urllib.request.urlopen(request) as response:
+            assert response.status == 200
+    finally:
+        kill(process)
