@@ -56,7 +56,7 @@ def test_an_oracle_like_labeller_in_the_browser_drives_a_pebble_run_like_the_ora
             shown = wait_query(page, after=shown, timeout=180_000)
             if labelled == 0:
                 wait_playing(page)
-                page.screenshot(path=str(tmp_path / "human-labelling.png"))
+                page.screenshot(path=str(tmp_path / "human-labelling.png"), full_page=True)
             press(page, KEYS[oracle_choice(store, shown)])
             labelled += 1
         context.close()

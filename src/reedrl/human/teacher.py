@@ -134,6 +134,7 @@ class HumanTeacher:
 
     # ------------------------------------------------------------------ the QueryTeacher protocol
     def label_queries(self, queries: SegmentPairs, context: QueryContext) -> tuple[SegmentPairs, np.ndarray]:
+        self._ensure_server()  # started again if it died since the last session
         length = queries.first.length
         physics_1 = context.buffer.segment_sim_states(queries.first.start_indices, length)
         physics_2 = context.buffer.segment_sim_states(queries.second.start_indices, length)
