@@ -157,3 +157,27 @@ def wait_for_store(run_dir: Path, queries: int, process: subprocess.Popen | None
             store.close()
         time.sleep(0.2)
     raise TimeoutError(f"{path} never held {queries} queries")
+
+
+def label_over_http(port: int, store: LabelStore, count: int, process: subprocess.Popen, labeller: str = "script") -> list[int]:
+    """Answer ``count`` queries through the API as the oracle would (no browser)."""
+
+    def post(path: str, body: dict) -> dict:
+        request = urllib.request.Request(f"http://127.0.0.1:{port}{path}", data=json.dumps(body).encode(),
+                                         headers={"Content-Type": "application/json", "X-Reedrl": "1"})
+        with urllib.request.urlopen(request, timeout=60) as response:
+            return json.load(response)
+
+    answered: list[int] = []
+    deadline = time.monotonic() + 300
+    while len(answered) < count and time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"trainer exited with {process.returncode}: {process.stderr.read()[-3000:] if process.stderr else ''}")
+        query = post("/api/next", {"labeller": labeller})["query"]
+        if query is None:
+            time.sleep(0.2)
+            continue
+        post("/api/answer", {"query_id": query["id"], "labeller": labeller, "choice": oracle_choice(store, query["id"]),
+                             "client_id": f"http-{labeller}-{query['id']}"})
+        answered.append(query["id"])
+    return answered

@@ -52,6 +52,9 @@ def test_missing_extra_ffmpeg_busy_port_and_bad_settings_are_one_line_errors(
     one_line_error(capsys, [*args, "--set", "human.mode=later"], "human.mode", "wait, async")
     one_line_error(capsys, [*args, "--set", "human.redundancy=0"], "human.redundancy")
     one_line_error(capsys, [*args, "--set", "human.host=0.0.0.0", "--set", "human.token=short"], "human.token")
+    one_line_error(capsys, [*args, "--algo", "prefppo", "--set", "prefppo.vector_env=async", "--set", "prefppo.num_envs=6",
+                            "--steps", "900", "--set", "ppo.n_steps=50", "--set", "prefppo.unsup_steps=300", "--set", "pebble.session_every=300"],
+                   "prefppo.vector_env=sync")
     assert not (tmp_path / "runs").exists()  # nothing written
     one_line_error(capsys, ["label", str(tmp_path)], "no labelling store")
 

@@ -156,6 +156,9 @@ class PrefPPOComponents:
     bonus: RuneBonus | None = None
     phase_states: PhaseStates | None = None
     """Raw states of the unsupervised phase so far (the k-NN reference set); None after it."""
+    capture_states: Callable[[gym.vector.VectorEnv], np.ndarray] | None = None
+    """Reads each env's simulator state ``(num_envs, P)``, stored with each transition, when
+    queries are shown to a person as clips (``pebble.teacher=human``); None otherwise."""
 
     @property
     def learns_reward(self) -> bool:
@@ -268,6 +271,7 @@ class PrefPPOLoop:
             p.obs_normalizer.update(obs)
             policy_obs = p.obs_normalizer(obs)
             step = p.agent.act(policy_obs)
+            sim_states = p.capture_states(p.envs) if p.capture_states is not None else None  # the states of obs
             next_obs, true_rewards, terminated, truncated, infos = p.envs.step(step.actions)
             next_obs = np.asarray(next_obs, dtype=np.float32)
             terminated, truncated = np.asarray(terminated, bool), np.asarray(truncated, bool)
@@ -281,7 +285,7 @@ class PrefPPOLoop:
             out["log_probs"][t], out["values"][t], out["rewards"][t] = step.log_probs, step.values, rewards
             out["terminated"][t], out["truncated"][t] = terminated, truncated
             done = terminated | truncated
-            self.staging.add(obs, step.actions, rewards, true_rewards, next_obs, terminated, done)
+            self.staging.add(obs, step.actions, rewards, true_rewards, next_obs, terminated, done, sim_states=sim_states)
             # The value of each step's true next state: a truncation bootstraps from its final
             # observation (before the reset); the others are the next row's values (filled below).
             if truncated.any():

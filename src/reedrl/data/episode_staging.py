@@ -31,19 +31,23 @@ class EpisodeStaging:
         terminated: np.ndarray,
         episode_end: np.ndarray,
         bonuses: np.ndarray | None = None,
+        sim_states: np.ndarray | None = None,
     ) -> int:
         """One step of every env (arrays with a leading ``num_envs`` axis); the episodes that
-        end here go to the buffer. Returns how many ended."""
+        end here go to the buffer. Returns how many ended. ``sim_states``: each env's simulator
+        state of ``obs`` (a buffer that keeps them, for the human teacher's clips)."""
         ended = 0
         for i in range(self.num_envs):
             bonus = 0.0 if bonuses is None else float(bonuses[i])
+            sim_state = None if sim_states is None else sim_states[i].copy()
             self._steps[i].append(
-                (obs[i].copy(), actions[i].copy(), float(rewards[i]), float(true_rewards[i]), next_obs[i].copy(), bool(terminated[i]), bonus)
+                (obs[i].copy(), actions[i].copy(), float(rewards[i]), float(true_rewards[i]), next_obs[i].copy(), bool(terminated[i]),
+                 bonus, sim_state)
             )
             if episode_end[i]:
                 steps = self._steps[i]
-                for t, (o, a, r, true_r, next_o, term, b) in enumerate(steps):
-                    self.buffer.add(o, a, r, true_r, next_o, term, t == len(steps) - 1, bonus=b)
+                for t, (o, a, r, true_r, next_o, term, b, state) in enumerate(steps):
+                    self.buffer.add(o, a, r, true_r, next_o, term, t == len(steps) - 1, bonus=b, sim_state=state)
                 self._steps[i] = []
                 ended += 1
         return ended

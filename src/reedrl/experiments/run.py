@@ -176,7 +176,7 @@ def _make_run_teacher(config: RunConfig, run_dir: RunDirectory, episode_length: 
 def _human_state_capture(config: RunConfig, env: Any) -> tuple[Any, int | None]:
     """``(capture, state size)`` of the simulator state the buffer keeps for clips, only
     with the human teacher: other runs store nothing more."""
-    if not (config.algo == "pebble" and config.pebble.teacher == HUMAN_TEACHER):
+    if not (config.learns_reward and config.pebble.teacher == HUMAN_TEACHER):
         return None, None
     from reedrl.human.clips import state_capture
 
@@ -194,15 +194,18 @@ def build_ppo_components(config: RunConfig, run_dir: RunDirectory, resume: bool)
     obs_dim = int(envs.single_observation_space.shape[0])
     act_dim = int(envs.single_action_space.shape[0])
     agent = PPOAgent(obs_dim, act_dim, config.ppo, device=device, generator=torch_generator(config.seed, "ppo", device=device))
+    capture_state, sim_state_dim = _human_state_capture(config, eval_env)
     parts = PrefPPOComponents(
         config=config,
         envs=envs,
         eval_env=eval_env,
         agent=agent,
-        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity),
+        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, sim_state_dim=sim_state_dim),
         device=device,
         rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
         obs_normalizer=ObservationNormalizer(obs_dim, config.prefppo.clip_obs, config.prefppo.normalize_obs),
+        # the sync vector env's own envs (check_human refuses async ones with the human teacher)
+        capture_states=None if capture_state is None else lambda vector: np.stack([capture_state(e) for e in vector.envs]),
     )
     if config.algo == "prefppo":
         parts.entropy = StateEntropyReward(k=StateEntropyConfig().k, device=device)
@@ -427,7 +430,7 @@ def check_components(config: RunConfig) -> None:
         if pebble.teacher == HUMAN_TEACHER:
             from reedrl.human.teacher import check_human
 
-            check_human(config.task, config.algo, config.human)
+            check_human(config.task, config.algo, config.human, config.prefppo.vector_env)
         else:
             make_teacher(
                 pebble.teacher,

@@ -63,13 +63,14 @@ def real_fps(task: str, env: Any) -> float | None:
     return None
 
 
-def check_human(task: str, algo: str, config: HumanConfig) -> None:
+def check_human(task: str, algo: str, config: HumanConfig, vector_env: str = "sync") -> None:
     """Fail before a run is written: the extra, ffmpeg, a renderable task, the loop, the port."""
     require_extra()
     ffmpeg_exe()
     state_capture(task)
-    if algo != "pebble":
-        raise ConfigError(f"pebble.teacher=human works with --algo pebble for now (PrefPPO's vector envs do not store simulator states yet), got algo={algo}")
+    if algo == "prefppo" and vector_env != "sync":
+        raise ConfigError("pebble.teacher=human with --algo prefppo needs prefppo.vector_env=sync "
+                          "(the simulator states for clips are read from the envs in this process)")
     if config.port:
         check_port(config.host, config.port)
 
