@@ -1,5 +1,6 @@
-"""PrefPPO with the human teacher: the vector envs' simulator states reach the clips, and an
-oracle-like labeller (over HTTP) gives the oracle run's labels and result."""
+"""PrefPPO (+ REED + RUNE, disagreement sampling) with the human teacher: the vector envs'
+simulator states reach the clips, and an oracle-like labeller (over HTTP) gives the oracle
+run's labels and result."""
 
 from __future__ import annotations
 
@@ -24,6 +25,9 @@ PPO = [
     "--set", "pebble.session_every=300", "--set", "pebble.queries_per_session=4", "--set", "pebble.segment_length=10",
     "--set", "ppo.hidden_units=32", "--set", "ppo.batch_size=64", "--set", "ppo.n_epochs=2", "--set", "ppo.unsuper_n_epochs=2",
     "--set", "reward.max_epochs=2", "--set", "reward.hidden_units=32", "--set", "threads=1", "--set", "human.clip_size=32",
+    # with REED, RUNE and an uncertainty sampler: they plug into the same session as the human teacher
+    "--aux", "reed-contrastive", "--bonus", "rune", "--sampler", "disagreement",
+    "--set", "reed.epochs=1", "--set", "reed.batch_size=32",
 ]
 
 

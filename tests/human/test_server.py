@@ -46,7 +46,9 @@ def test_a_full_session_over_http_gives_the_labels_the_choices_mean(tmp_path: Pa
     choices = ["left", "right", "equal", "skip"]
     seen = []
     for choice in choices:
-        query = next_query(c)
+        response = c.post("/api/next", json={"labeller": "alice"}, headers=HEADERS)
+        assert "reward" not in response.text and "obs" not in response.text  # the page never learns the reward
+        query = response.json()["query"]
         assert query is not None and query["session_size"] == 4
         seen.append(query["id"])
         response = answer(c, query["id"], choice, ms=1234, replays=1)

@@ -138,3 +138,18 @@ def test_simulator_states_are_kept_only_when_asked_for_and_survive_a_checkpoint(
     np.testing.assert_array_equal(loaded.sim_states, buffer.sim_states)
     with pytest.raises(ValueError, match="sim_state"):
         buffer.add(np.zeros(2), np.zeros(2), 0.0, 0.0, np.zeros(2), False, False)
+
+
+def test_wait_mode_gives_up_after_max_wait_and_takes_the_late_answers_later(tmp_path: Path) -> None:
+    buffer, log = toy_buffer(), PreferenceDataset.in_memory(2, 2, LENGTH)
+    messages: list[str] = []
+    human = HumanTeacher(HumanConfig(max_wait=0.3), tmp_path, "toy/point-reach", LENGTH, seed=0, log=messages.append,
+                         start_server=False)
+    started = time.monotonic()
+    got, _ = ask(human, queries(buffer, 2, seed=1), 0, buffer, log)
+    assert len(got) == 0 and 0.3 <= time.monotonic() - started < 3
+    assert any("0/2 labelled after human.max_wait=0.3 s" in m for m in messages)
+    answer_all(human)
+    threading.Timer(0.2, answer_all, args=(human,)).start()
+    got, _ = ask(human, queries(buffer, 1, seed=2), 1, buffer, log)
+    assert len(got) == 3 and log.num_queries == 3  # session 0's two late answers and session 1's
