@@ -10,6 +10,7 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from reedrl.human.server import free_port
@@ -79,3 +80,26 @@ def test_reedrl_label_serves_a_runs_store_and_an_exposed_host_needs_its_token(tm
             assert response.status == 200
     finally:
         kill(process)
+
+
+def test_offline_relabelling_of_a_finished_store_is_exported_like_synthetic_labels(tmp_path: Path, capsys) -> None:
+    from reedrl.human.server import open_run
+    from reedrl.interfaces.cli import main
+
+    store = make_store(tmp_path, queries=3)
+    while (shown := store.next_query("alice")) is not None:
+        store.answer(shown.query_id, "alice", "left", f"client-{shown.query_id}-alice")
+    store.close_queries([1, 2, 3])  # the trainer took them
+    store.close()
+    # Reopen for a second labeller: the server does it before serving (here, the store call it makes).
+    store = open_run(tmp_path)[0]
+    assert store.reopen_all() == 3
+    assert store.next_query("alice") is None  # alice answered them all already
+    while (shown := store.next_query("bob")) is not None:
+        store.answer(shown.query_id, "bob", "right", f"client-{shown.query_id}-bob")
+    assert main(["label", str(tmp_path), "--export", str(tmp_path / "relabelled.npz")]) == 0
+    assert "exported 3 answered queries" in capsys.readouterr().out
+    exported = np.load(tmp_path / "relabelled.npz")
+    assert exported["labels"].tolist() == [0.5, 0.5, 0.5]  # alice and bob disagree on every one
+    assert exported["labellers"].tolist() == ["alice;bob"] * 3
+    assert exported["obs_1"].shape == (3, 8, 2) and set(exported["teachers"].tolist()) == {"human"}

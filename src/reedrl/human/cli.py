@@ -11,10 +11,29 @@ from reedrl.human.config import HumanConfig, is_loopback
 from reedrl.human.server import serve
 
 
-def label_command(run_dir: Path, host: str, port: int, token: str | None) -> int:
+def label_command(run_dir: Path, host: str, port: int, token: str | None, relabel: bool = False,
+                  export: Path | None = None) -> int:
     """``reedrl label RUN_DIR``: a labelling server on a running or finished run's store, in
-    the foreground (Ctrl-C stops it; answers are durable as they are given)."""
+    the foreground (Ctrl-C stops it; answers are durable as they are given). ``relabel``:
+    first reopen every query for one more labeller; ``export``: write every answered query to
+    an ``.npz`` (as ``reedrl preferences --export``) instead of serving."""
+    from reedrl.errors import RunDirectoryError
+    from reedrl.human.export import export_store
+    from reedrl.human.server import open_run
+
     HumanConfig(host=host, port=port, token=token or "")  # the same checks as --set human.*
+    if export is not None:
+        open_run(run_dir)[0].close()  # a one-line error without a store
+        try:
+            count = export_store(run_dir, export)
+        except ValueError as exc:
+            raise RunDirectoryError(str(exc)) from None
+        print(f"exported {count} answered queries: {export}")
+        return 0
+    if relabel:
+        store = open_run(run_dir)[0]
+        print(f"reopened {store.reopen_all()} queries for one more labeller each", flush=True)
+        store.close()
     if not token and not is_loopback(host):
         token = secrets.token_urlsafe(24)
 

@@ -10,6 +10,29 @@ from reedrl.data.preferences import PreferenceDataset
 from reedrl.human.store import LabelStore
 
 
+def export_store(run_dir: Path, path: Path) -> int:
+    """Every query of the run's labelling store that has an answer, as ``reedrl preferences
+    --export`` writes a log (the same keys, labels from the people's answers) plus the
+    :func:`answer_columns`: offline relabelling exported like synthetic labels. Returns the
+    number of queries written."""
+    store_path = Path(run_dir) / "human" / "labels.sqlite"
+    store = LabelStore(store_path)
+    answered = sorted({a["query"] for a in store.answers()})
+    if not answered:
+        raise ValueError(f"{run_dir}: no answers to export")
+    first, _ = store.pair(answered[0])
+    obs_dim, act_dim, length = first.first.obs.shape[2], first.first.actions.shape[2], first.first.length
+    frames = None if first.first.frames is None else tuple(first.first.frames.shape[2:])
+    dataset = PreferenceDataset.in_memory(obs_dim, act_dim, length, frame_shape=frames)
+    for query_id in answered:
+        pair, _ = store.pair(query_id)
+        row = store.query_row(query_id)
+        dataset.append(pair, np.array([store.label(query_id)]), step=row["step"], session=row["session"], teacher="human")
+    store.close()
+    dataset.export_npz(path, extra=answer_columns(run_dir, dataset))
+    return len(answered)
+
+
 def answer_columns(run_dir: Path, dataset: PreferenceDataset) -> dict[str, np.ndarray]:
     """Columns aligned with ``dataset``'s queries (empty without a labelling store):
 

@@ -270,6 +270,14 @@ class LabelStore:
         with self._transaction() as db:
             db.executemany("UPDATE query SET closed = 1 WHERE id = ?", [(i,) for i in query_ids])
 
+    def reopen_all(self) -> int:
+        """Offline relabelling: every query asks for one more answer (from a labeller who has
+        not answered it), even once the trainer has taken it. Returns how many were reopened."""
+        with self._transaction() as db:
+            count = db.execute("UPDATE query SET needed = needed + 1, closed = 0").rowcount
+            db.execute("INSERT INTO event (at, kind, detail) VALUES (?, 'reopen', ?)", (time.time(), json.dumps({"queries": count})))
+        return count
+
     def label(self, query_id: int) -> float:
         """The query's label for the first segment (see :func:`combine`)."""
         rows = self._read(

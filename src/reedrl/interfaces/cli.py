@@ -83,6 +83,8 @@ def _parser() -> argparse.ArgumentParser:
     label.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; any other needs --token)")
     label.add_argument("--port", type=int, default=8765, help="TCP port (default 8765)")
     label.add_argument("--token", help="access token (default: none on loopback, generated and printed otherwise)")
+    label.add_argument("--relabel", action="store_true", help="offline relabelling: every query asks for one more labeller's answer")
+    label.add_argument("--export", metavar="FILE.npz", help="write every answered query (as preferences --export) and exit")
 
     report = sub.add_parser("report", help="tables and figures (normalised returns, curves, stability, reuse) of runs")
     report.add_argument("runs_dir", help="folder searched (recursively) for run directories")
@@ -238,7 +240,8 @@ def _main(args: argparse.Namespace) -> int:
         if args.command == "label":
             from reedrl.human.cli import label_command
 
-            return label_command(Path(args.run_dir), args.host, args.port, args.token)
+            return label_command(Path(args.run_dir), args.host, args.port, args.token, args.relabel,
+                                 Path(args.export) if args.export else None)
         if args.command == "sweep":
             from reedrl.experiments.sweep_runner import sweep_command
 
