@@ -153,3 +153,15 @@ def test_wait_mode_gives_up_after_max_wait_and_takes_the_late_answers_later(tmp_
     threading.Timer(0.2, answer_all, args=(human,)).start()
     got, _ = ask(human, queries(buffer, 1, seed=2), 1, buffer, log)
     assert len(got) == 3 and log.num_queries == 3  # session 0's two late answers and session 1's
+
+
+def test_an_exposed_host_gets_one_generated_token_kept_for_resumes(tmp_path: Path) -> None:
+    def build() -> HumanTeacher:
+        return HumanTeacher(HumanConfig(host="0.0.0.0"), tmp_path, "toy/point-reach", LENGTH, seed=0,
+                            log=lambda message: None, start_server=False)
+
+    first, again = build(), build()
+    assert first.token and len(first.token) >= 24 and again.token == first.token
+    assert (tmp_path / "human" / "token").stat().st_mode & 0o077 == 0  # owner only
+    assert HumanTeacher(HumanConfig(), tmp_path / "local", "toy/point-reach", LENGTH, seed=0, log=print,
+                        start_server=False).token is None  # loopback: no token

@@ -103,7 +103,7 @@ class HumanTeacher:
             instruction=config.instruction or default_instruction(task), lease_s=config.lease_s, mode=config.mode,
             trainer_status="training",
         )
-        self.token = config.token or (None if is_loopback(config.host) else secrets.token_urlsafe(24))
+        self.token = config.token or (None if is_loopback(config.host) else _run_token(self.run_dir / "human" / "token"))
         self.port = config.port or free_port(config.host)
         self._server: subprocess.Popen | None = None
         self._announced = False
@@ -256,6 +256,18 @@ class HumanTeacher:
                 self.log(f"label this run at {self.url}")
             if not is_loopback(self.config.host):
                 self.log(f"or from your machine over SSH: ssh -L {self.port}:localhost:{self.port} THIS_HOST, then http://localhost:{self.port}/")
+
+
+def _run_token(path: Path) -> str:
+    """The run's generated token, kept (owner-only) so a resumed trainer's server accepts the
+    labellers' cookies; never written to the config or the logs but for the one URL line."""
+    if path.is_file():
+        return path.read_text().strip()
+    token = secrets.token_urlsafe(24)
+    descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(descriptor, "w") as f:
+        f.write(token)
+    return token
 
 
 def _concat(segments: list[Segments]) -> Segments:
