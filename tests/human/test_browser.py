@@ -13,7 +13,7 @@ KEYS = {"left": "1", "right": "2", "equal": "e", "skip": "s"}
 
 
 def open_page(browser, port: int, labeller: str = "alice"):
-    context = browser.new_context(viewport={"width": 1100, "height": 560})
+    context = browser.new_context(viewport={"width": 1100, "height": 640})
     page = context.new_page()
     page.goto(f"http://127.0.0.1:{port}/?labeller={labeller}")
     return context, page

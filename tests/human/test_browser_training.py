@@ -2,8 +2,8 @@
 
 - a scripted labeller in the page, answering as the oracle would, drives the run to its end,
   and the run matches the oracle-teacher run of the same seed (labels, reward accuracy,
-  evaluation);
-- the trainer SIGKILLed mid-session and resumed asks only the unanswered queries again.
+  evaluation), although
+- the trainer is SIGKILLed mid-session and resumed: it asks only the unanswered queries again.
 
 The README's screenshot (docs/human-labelling.png) is taken here: REEDRL_UPDATE_SCREENSHOT=1
 writes it into the checkout.
@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from reedrl.data.preferences import PreferenceDataset
+from reedrl.human.export import answer_columns
 from reedrl.human.server import free_port
-from reedrl.human.store import LabelStore
 from tests.human.helpers import (
     HUMAN_TINY,
     SRC,
@@ -43,30 +43,58 @@ def finish(process, timeout: float = 300) -> str:
     return err
 
 
-def test_an_oracle_like_labeller_in_the_browser_drives_a_pebble_run_like_the_oracle(browser, tmp_path: Path) -> None:
+def resume(run_dir: Path) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    return subprocess.Popen([sys.executable, "-m", "reedrl", "train", "--resume", str(run_dir), "--no-progress"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def test_an_oracle_like_labeller_drives_a_pebble_run_through_a_sigkill_like_the_oracle(browser, tmp_path: Path) -> None:
+    """Two sessions of four queries. Two answers into the first session the trainer is
+    SIGKILLed; the resumed trainer asks only the two unanswered queries, and the run, labelled
+    in the browser as the oracle would, ends exactly as the oracle-teacher run."""
     port = free_port()
     oracle = start_train(tmp_path, "oracle", "walker-walk", "--teacher", "oracle", *HUMAN_TINY)
     human = start_train(tmp_path, "human", "walker-walk", "--teacher", "human", "--set", f"human.port={port}", *HUMAN_TINY)
+    run_dir = tmp_path / "human"
+    context = None
     try:
-        store = wait_for_store(tmp_path / "human", 4, human)
+        store = wait_for_store(run_dir, 4, human)
         wait_healthy(f"http://127.0.0.1:{port}")
         context, page = open_page(browser, port, "scripted-oracle")
-        shown, labelled = None, 0
-        while labelled < 8:
+        before, shown = [], None
+        for _ in range(2):
             shown = wait_query(page, after=shown, timeout=180_000)
-            if labelled == 0:
+            if not before:
                 wait_playing(page)
                 page.screenshot(path=str(tmp_path / "human-labelling.png"), full_page=True)
+            before.append(shown)
             press(page, KEYS[oracle_choice(store, shown)])
-            labelled += 1
-        context.close()
+        os.killpg(human.pid, signal.SIGKILL)  # mid-session: two of its four queries answered
+        human.wait(timeout=10)
+        page.wait_for_function("() => window.reedrl.state === 'offline'", timeout=30_000)
+        assert "server offline" in page.text_content("#banner")
+        assert not (run_dir / "summary.json").exists()
+        # The resumed trainer starts the server again on the same port; the page reconnects.
+        human = resume(run_dir)
+        after, shown = [], None
+        for _ in range(6):
+            shown = wait_query(page, after=shown, timeout=180_000)
+            after.append(shown)
+            press(page, KEYS[oracle_choice(store, shown)])
         err = finish(human)
         finish(oracle)
     finally:
+        if context is not None:
+            context.close()
         for process in (human, oracle):
             if process.poll() is None:
                 os.killpg(process.pid, signal.SIGKILL)
-    assert "label this run at http://127.0.0.1:" in err and "waiting for 4 labels" in err
+    assert "label this run at http://127.0.0.1:" in err  # the resumed trainer's log:
+    assert "session 0: waiting for 2 labels" in err and "session 1: waiting for 4 labels" in err
+    # Only the unanswered queries were asked again: the resumed session posted the same four.
+    assert sorted(after[:2]) == [i for i in (1, 2, 3, 4) if i not in before]
+    assert len(store._read("SELECT id FROM query")) == 8 and len(store.answers()) == 8  # each answered once
     got, want = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("human", "oracle"))
     assert got["feedback_labelled"] == want["feedback_labelled"] == 8
     assert got["reward_accuracy"] == want["reward_accuracy"]
@@ -74,54 +102,8 @@ def test_an_oracle_like_labeller_in_the_browser_drives_a_pebble_run_like_the_ora
     human_log, oracle_log = (PreferenceDataset.open(tmp_path / name / "preferences.log") for name in ("human", "oracle"))
     np.testing.assert_array_equal(human_log.labels, oracle_log.labels)
     np.testing.assert_array_equal(human_log.start_index_pairs(), oracle_log.start_index_pairs())
+    exported = answer_columns(run_dir, human_log)
+    assert exported["labellers"].tolist() == ["scripted-oracle"] * 8 and (exported["answer_ms"] >= 0).all()
     if os.environ.get("REEDRL_UPDATE_SCREENSHOT") == "1":
         SCREENSHOT.parent.mkdir(exist_ok=True)
         shutil.copy(tmp_path / "human-labelling.png", SCREENSHOT)
-
-
-def test_a_sigkilled_trainer_resumed_asks_only_the_unanswered_queries(browser, tmp_path: Path) -> None:
-    port = free_port()
-    args = ["walker-walk", "--teacher", "human", "--set", f"human.port={port}", *HUMAN_TINY, "--steps", "300",
-            "--set", "pebble.feedback=4"]
-    trainer = start_train(tmp_path, "run", *args)
-    run_dir = tmp_path / "run"
-    context = None
-    try:
-        store = wait_for_store(run_dir, 4, trainer)
-        wait_healthy(f"http://127.0.0.1:{port}")
-        context, page = open_page(browser, port)
-        before = []
-        shown = None
-        for key in ("1", "2"):
-            shown = wait_query(page, after=shown, timeout=180_000)
-            before.append(shown)
-            press(page, key)
-        os.killpg(trainer.pid, signal.SIGKILL)  # mid-session: two of its four queries answered
-        trainer.wait(timeout=10)
-        page.wait_for_function("() => window.reedrl.state === 'offline'", timeout=30_000)
-        assert not (run_dir / "summary.json").exists()
-
-        # The resumed trainer starts the server again on the same port; the page reconnects.
-        env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-        trainer = subprocess.Popen([sys.executable, "-m", "reedrl", "train", "--resume", str(run_dir), "--no-progress"],
-                                   env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-        after = []
-        shown = None
-        for key in ("e", "1"):
-            shown = wait_query(page, after=shown, timeout=180_000)
-            after.append(shown)
-            press(page, key)
-        finish(trainer)
-    finally:
-        if context is not None:
-            context.close()
-        if trainer.poll() is None:
-            os.killpg(trainer.pid, signal.SIGKILL)
-    store = LabelStore(run_dir / "human" / "labels.sqlite")
-    assert len(store._read("SELECT id FROM query")) == 4  # the resumed session posted the same four queries
-    assert not set(before) & set(after) and sorted(before + after) == [1, 2, 3, 4]
-    assert len(store.answers()) == 4  # each answered once
-    log = PreferenceDataset.open(run_dir / "preferences.log")
-    assert log.num_queries == 4
-    summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["feedback_used"] == 4 and summary["feedback_labelled"] == 4

@@ -177,7 +177,9 @@ class HumanTeacher:
     def _wait(self, ids: list[int], session: int) -> None:
         self.store.set_meta(trainer_status="waiting")
         started = last_log = time.monotonic()
-        self.log(f"session {session}: waiting for {len(ids)} labels at {self.url} (0/{len(ids)})")
+        done = len(self.store.done(ids))  # a resumed session may have answers already
+        if done < len(ids):
+            self.log(f"session {session}: waiting for {len(ids) - done} labels at {self.url} ({done}/{len(ids)})")
         while True:
             done = len(self.store.done(ids))
             if done == len(ids):
