@@ -36,7 +36,8 @@ class HumanConfig:
     """TCP port of the labelling server (0: a free one, printed)."""
     token: str = ""
     """Access token of the page (``?token=`` once, then an HttpOnly cookie). Empty: none on
-    loopback, a generated one on any other host."""
+    loopback, a generated one on any other host (kept in ``RUN/human/token``, owner-only; a
+    token given here is saved in ``config.json`` like every setting)."""
     max_wait: float = 0.0
     """``wait`` mode: seconds a session waits for its answers before it goes on with those
     it has (0: no limit). The missing ones stay posted and are picked up later."""

@@ -80,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
 
     label = sub.add_parser("label", help="serve a run's queries for labelling in the browser (a running or finished --teacher human run)")
     label.add_argument("run_dir", help="a run directory trained with --teacher human")
-    label.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; any other needs --token)")
+    label.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; another address gets a token, generated and printed unless --token)")
     label.add_argument("--port", type=int, default=8765, help="TCP port (default 8765)")
     label.add_argument("--token", help="access token (default: none on loopback, generated and printed otherwise)")
     label.add_argument("--relabel", action="store_true", help="offline relabelling: every query asks for one more labeller's answer")
