@@ -62,6 +62,19 @@ def test_the_page_plays_both_clips(browser, toy_server) -> None:
         assert "Which point" in page.text_content("#instruction")
         assert "10.0 fps" in page.text_content("#rate") or "10 fps" in page.text_content("#rate")
         assert "reward" not in page.content().lower().replace("reedrl", "")  # the reward is never shown
+        # Speed and replay: "]" doubles the playback rate of both clips, "r" restarts them.
+        page.keyboard.press("]")
+        assert page.evaluate("['left','right'].map(id => document.getElementById(id).playbackRate)") == [2, 2]
+        assert "speed 2x" in page.text_content("#rate")
+        page.keyboard.press("r")
+        page.wait_for_function("() => document.getElementById('left').currentTime < 0.4")
+        # The next queries' clips are rendered while this one is shown.
+        clips = run_dir / "human" / "clips"
+        deadline = page.evaluate("Date.now()") + 30_000
+        while len(list(clips.glob("*.mp4"))) < 6 and page.evaluate("Date.now()") < deadline:
+            page.wait_for_timeout(200)
+        assert len(list(clips.glob("*.mp4"))) >= 6  # this query's two and the next two queries'
+        assert page.evaluate("window.reedrl.answered") == 0
     finally:
         context.close()
 
