@@ -51,6 +51,7 @@ def test_missing_extra_ffmpeg_busy_port_and_bad_settings_are_one_line_errors(
         port = busy.getsockname()[1]
         one_line_error(capsys, [*args, "--set", f"human.port={port}"], f"human.port={port}", "in use")
     one_line_error(capsys, [*args, "--set", "human.mode=later"], "human.mode", "wait, async")
+    one_line_error(capsys, [*args, "--teacher", "humn"], "unknown teacher 'humn'", "human", "oracle")
     one_line_error(capsys, [*args, "--set", "human.redundancy=0"], "human.redundancy")
     one_line_error(capsys, [*args, "--set", "human.host=0.0.0.0", "--set", "human.token=short"], "human.token")
     one_line_error(capsys, [*args, "--algo", "prefppo", "--set", "prefppo.vector_env=async", "--set", "prefppo.num_envs=6",

@@ -30,7 +30,7 @@ from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
 from reedrl.envs import pixels as pixel_envs
-from reedrl.errors import ConfigError, RunDirectoryError
+from reedrl.errors import ConfigError, RunDirectoryError, UnknownNameError
 from reedrl.experiments.config import RunConfig
 from reedrl.experiments.logger import RunLogger
 from reedrl.experiments.presets import feedback_schedule
@@ -46,7 +46,7 @@ from reedrl.queries import make_sampler
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble
 from reedrl.rewards.rune import RuneBonus
-from reedrl.teachers import make_teacher
+from reedrl.teachers import TEACHER_PRESETS, make_teacher
 from reedrl.teachers.base import Teacher
 from reedrl.utils.device import resolve_device
 from reedrl.utils.rng import derive_seed, numpy_generator, torch_generator
@@ -427,6 +427,8 @@ def check_components(config: RunConfig) -> None:
                 f"prefppo.unsup_steps={config.prefppo.unsup_steps}: the first feedback session (step {first}, "
                 f"{first // config.prefppo.num_envs} steps per env) needs a complete episode ({episode_length} steps) before it"
             )
+        if pebble.teacher not in (*TEACHER_PRESETS, HUMAN_TEACHER):
+            raise UnknownNameError("teacher", pebble.teacher, [*TEACHER_PRESETS, HUMAN_TEACHER])
         if pebble.teacher == HUMAN_TEACHER:
             from reedrl.human.teacher import check_human
 
