@@ -11,6 +11,10 @@ cd "$(dirname "$0")/.."
 protocol=cpu-mini
 if [ $# -gt 0 ] && [ -f "benchmarks/protocols/$1.yaml" ]; then protocol="$1"; shift; fi
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
+# With the kernel's autogroup scheduling (Debian's default), `nice` only orders processes
+# within one session: a sweep started under setsid/nohup in its own session still takes half of
+# the CPU from the tests beside it. Lowering the session group's own priority fixes that.
+if [ -w /proc/self/autogroup ]; then echo 19 > /proc/self/autogroup 2>/dev/null || true; fi
 committed="benchmarks/results/$protocol/runs"
 if [ -d "$committed" ]; then
   for summary in "$committed"/*/*/summary.json; do

@@ -166,3 +166,13 @@ def test_report_normalises_prefppo_by_ppo_on_the_same_task(tmp_path):
     table = (tmp_path / "report" / "normalized_returns_prefppo.md").read_text()
     assert "PrefPPO" in table and "point-reach" in table
     assert "no ground-truth PPO runs" not in report.stdout
+
+
+def test_sharded_vector_env_runs_the_same_prefppo_as_sync(tmp_path):
+    # The env workers change where envs are stepped, never what they return: the same sessions
+    # and evaluations, to the bit.
+    overrides = {"steps": 4400, "pebble.feedback": 40, "pebble.queries_per_session": 20}
+    *_, sessions_sync, evals_sync = recorded_toy_run(tmp_path / "sync", **overrides)
+    *_, sessions_sharded, evals_sharded = recorded_toy_run(tmp_path / "sharded", **overrides, **{"prefppo.vector_env": "sharded"})
+    assert sessions_sharded == sessions_sync and len(sessions_sync) == 2
+    assert evals_sharded == evals_sync and len(evals_sync) >= 2

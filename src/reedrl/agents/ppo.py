@@ -29,6 +29,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from reedrl.errors import ConfigError
+from reedrl.nn import optim
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 # SB3 ``StateDependentNoiseDistribution.epsilon``: keeps the gSDE std above zero when every
@@ -429,7 +430,7 @@ class PPOAgent:
             policy = GaussianActorCritic(obs_dim, act_dim, c.hidden_units, c.hidden_layers, c.use_sde)
         self.policy = policy.to_empty(device=self.device)
         self.policy.reset_parameters(generator, c.log_std_init)
-        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=c.learning_rate, eps=c.adam_eps)
+        self.optimizer = optim.adam(self.policy.parameters(), lr=c.learning_rate, eps=c.adam_eps)
         # gSDE state: one noise matrix per env, (n, hidden_units, act_dim), and the number of
         # stochastic ``act`` calls since the last draw point (an update or ``reset_noise``).
         self._sde_noise: torch.Tensor | None = None
@@ -552,18 +553,21 @@ class PPOAgent:
         params = list(self.policy.parameters())
         sums: dict[str, torch.Tensor] = {}
         minibatches = 0
+        fields = ("obs", "raw_actions", "log_probs", "advantages", "returns")
         for _ in range(epochs):
             order = torch.randperm(n, generator=self.generator, device=self.device)
+            # One gather per field and epoch; each minibatch is then a contiguous slice (a view)
+            # of the shuffled copy: the same samples as indexing ``order[start:end]`` each time.
+            shuffled = [data[name][order] for name in fields]
             for start in range(0, n, c.batch_size):
-                idx = order[start : start + c.batch_size]
+                obs, raw_actions, log_probs, advantages, returns = (x[start : start + c.batch_size] for x in shuffled)
                 loss, metrics = ppo_loss(
-                    self.policy, data["obs"][idx], data["raw_actions"][idx], data["log_probs"][idx],
-                    data["advantages"][idx], data["returns"][idx], clip,
+                    self.policy, obs, raw_actions, log_probs, advantages, returns, clip,
                     vf_coef=c.vf_coef, ent_coef=c.ent_coef, normalize_advantage=c.normalize_advantage,
                 )
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                nn.utils.clip_grad_norm_(params, c.max_grad_norm)
+                optim.clip_grad_norm_(params, c.max_grad_norm)
                 self.optimizer.step()
                 for key, value in metrics.items():
                     sums[key] = sums[key] + value if key in sums else value

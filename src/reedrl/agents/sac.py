@@ -25,7 +25,7 @@ from torch import nn
 from reedrl.agents.actor import SquashedGaussianActor, orthogonal_init_
 from reedrl.data.transitions import TransitionBatch
 from reedrl.errors import ConfigError
-from reedrl.nn import EnsembleMLP
+from reedrl.nn import EnsembleMLP, optim
 
 
 @dataclass(frozen=True)
@@ -178,16 +178,6 @@ def sac_update_flops(
 _inplace_relu = functools.partial(nn.ReLU, inplace=True)
 
 
-def _adam(params: list[torch.Tensor], lr: float, betas: tuple[float, float]) -> torch.optim.Adam:
-    """Adam with the single-kernel ``fused`` implementation where torch has one for the device
-    (CPU since torch 2.4, CUDA): on the 2-core CPU, 3.1M parameters (paper-size actor plus
-    critic) step in ~2 ms instead of ~17 ms with ``foreach``. Otherwise ``foreach`` kernels."""
-    try:
-        return torch.optim.Adam(params, lr=lr, betas=betas, fused=True)
-    except (RuntimeError, ValueError, TypeError):
-        return torch.optim.Adam(params, lr=lr, betas=betas, foreach=True)
-
-
 class SACAgent:
     """SAC with a squashed-Gaussian actor and a twin critic (one 2-member ``EnsembleMLP``).
 
@@ -228,8 +218,8 @@ class SACAgent:
         self.critic_target = copy.deepcopy(self.critic)
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(c.init_temperature), device=self.device, requires_grad=True)
-        self.actor_optimizer = _adam(list(self.actor.parameters()), c.actor_lr, c.betas)
-        self.alpha_optimizer = _adam([self.log_alpha], c.alpha_lr, c.betas)
+        self.actor_optimizer = optim.adam(self.actor.parameters(), lr=c.actor_lr, betas=c.betas)
+        self.alpha_optimizer = optim.adam([self.log_alpha], lr=c.alpha_lr, betas=c.betas)
         self.reset_critic()
 
     @property
@@ -307,7 +297,7 @@ class SACAgent:
         untouched (PEBBLE after the unsupervised phase, B-Pref ``reset_critic``)."""
         orthogonal_init_(self.critic, self.generator)
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_optimizer = _adam(list(self.critic.parameters()), self.config.critic_lr, self.config.betas)
+        self.critic_optimizer = optim.adam(self.critic.parameters(), lr=self.config.critic_lr, betas=self.config.betas)
 
     def _check_batch(self, batch: TransitionBatch) -> None:
         b = batch.obs.shape[0]

@@ -80,7 +80,7 @@ class PebbleConfig:
         return -(-self.feedback // self.queries_per_session)
 
 
-VECTOR_ENVS = ("sync", "async")
+VECTOR_ENVS = ("sync", "async", "sharded")
 
 
 @dataclass(frozen=True)
@@ -104,10 +104,16 @@ class PrefPPOConfig:
     clip_obs: float = 10.0
     """Normalised observations are clipped to +-clip_obs (SB3 ``VecNormalize`` default)."""
     vector_env: str = "sync"
-    """``sync`` (one process; measured faster on 2 cores: 1,756 against 1,428 walker steps/s
-    at 32 envs) or ``async`` (a process per env)."""
+    """``sync`` (gymnasium's, one process; measured faster than ``async`` on 2 cores: 1,756
+    against 1,428 walker steps/s at 32 envs), ``async`` (gymnasium's, a process per env) or
+    ``sharded`` (:class:`reedrl.envs.sharded.ShardedVectorEnv`: ``env_workers`` processes,
+    each stepping a shard of the envs; the same episodes as ``sync``)."""
+    env_workers: int = 2
+    """Worker processes of ``vector_env=sharded`` (one per core of the 2-core target machine)."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.env_workers, int) or isinstance(self.env_workers, bool) or self.env_workers < 1:
+            raise ConfigError(f"prefppo.env_workers must be a positive integer, got {self.env_workers!r}")
         for name in ("num_envs", "unsup_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < (1 if name == "num_envs" else 0):

@@ -51,6 +51,7 @@ from reedrl.data.episode_staging import EpisodeStaging
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
+from reedrl.envs.sharded import ShardedVectorEnv
 from reedrl.experiments.config import RunConfig
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
@@ -164,11 +165,14 @@ class PrefPPOComponents:
 
 def make_vector_env(config: RunConfig) -> gym.vector.VectorEnv:
     """``prefppo.num_envs`` copies of the task (one construction seed: a MetaWorld goal is the
-    run's, as for SAC), sync or async, with autoreset disabled (the loop resets, seeded)."""
+    run's, as for SAC), sync, async or sharded, with autoreset disabled (the loop resets, seeded)."""
     env_seed = derive_seed(config.seed, "env")
     build = functools.partial(make_env, config.task, seed=env_seed, episode_length=config.episode_length)
+    fns = [build] * config.prefppo.num_envs
+    if config.prefppo.vector_env == "sharded":
+        return ShardedVectorEnv(fns, num_workers=config.prefppo.env_workers)
     cls = gym.vector.SyncVectorEnv if config.prefppo.vector_env == "sync" else gym.vector.AsyncVectorEnv
-    return cls([build] * config.prefppo.num_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    return cls(fns, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
 
 
 Callback = Callable[[str, Any, dict[str, Any]], None]

@@ -28,6 +28,7 @@ from torch import nn
 from reedrl.algorithms.hooks import LoopHook, SessionContext
 from reedrl.data.replay import ReplayBuffer
 from reedrl.errors import lookup
+from reedrl.nn import optim
 from reedrl.reed.config import OBJECTIVES, REEDConfig
 from reedrl.reed.image_aug import ImageAugTask
 from reedrl.reed.losses import contrastive_loss, distillation_loss, top1_accuracy
@@ -95,9 +96,9 @@ class REEDHook(LoopHook):
         self.heads = self.task.heads
         params = [*self.task.shared_parameters(network), *self.heads.parameters()]
         if config.optimizer == "sgd":
-            self.optimizer: torch.optim.Optimizer = torch.optim.SGD(params, lr=config.lr)
+            self.optimizer: torch.optim.Optimizer = optim.sgd(params, lr=config.lr)
         else:
-            self.optimizer = torch.optim.Adam(params, lr=config.lr)
+            self.optimizer = optim.adam(params, lr=config.lr)
         self.updates = 0
 
     def _loss(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

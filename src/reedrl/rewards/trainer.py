@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from reedrl.errors import ConfigError
+from reedrl.nn import optim
 from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.losses import bradley_terry_loss, preference_accuracy_counts
 from reedrl.utils.rng import require_generator
@@ -38,11 +39,8 @@ class PreferenceRewardTrainer:
     ) -> None:
         self.rng = require_generator(rng, "PreferenceRewardTrainer")
         self.ensemble, self.config = ensemble, config
-        self.optimizer = torch.optim.Adam(
-            ensemble.parameters(),
-            lr=config.lr,
-            betas=config.betas,
-            weight_decay=config.weight_decay,
+        self.optimizer = optim.adam(
+            ensemble.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay
         )
 
     def train(
