@@ -2,13 +2,15 @@
 
 Not a test: ``python benchmarks/ppo_loop.py`` (``--quick``: one rollout per figure). Figures:
 
-- ``vector_env/sync`` and ``vector_env/async``: env steps/s of gymnasium's SyncVectorEnv and
-  AsyncVectorEnv over 32 walker envs with zero actions (why ``prefppo.vector_env`` is ``sync``);
+- ``vector_env/sync``, ``vector_env/async`` and ``vector_env/sharded``: env steps/s of
+  gymnasium's SyncVectorEnv and AsyncVectorEnv and of reedrl's ShardedVectorEnv (2 workers) over
+  32 walker envs with zero actions (what ``prefppo.vector_env`` chooses between);
 - ``ppo``, ``prefppo`` and ``prefppo+reed-contrastive``: environment steps/s of the whole loop
   (collection, GAE, the PPO update; PrefPPO: r_hat at collection, its sessions and REED's SPR
   epochs) from the loop's own events, over ``--rollouts`` rollouts of 32 envs x 500 steps after
   a warm-up of the two rollouts of the unsupervised phase (and PrefPPO's first session); each
-  measured PrefPPO rollout is followed by a session (K = one rollout).
+  measured PrefPPO rollout is followed by a session (K = one rollout); ``ppo/sharded`` is PPO
+  with ``prefppo.vector_env=sharded``.
 
 Against Stable-Baselines3's PPO at the same settings: ``../shared/bench/sb3/side_by_side.sh --only
 ppo`` measures both sides in one invocation (run it on an idle machine; figures of different
@@ -32,6 +34,7 @@ import torch
 
 from reedrl.algorithms.prefppo import PrefPPOLoop, PrefPPOState
 from reedrl.envs import make_env
+from reedrl.envs.sharded import ShardedVectorEnv
 from reedrl.experiments.presets import resolve_config
 from reedrl.experiments.run import build_ppo_components, new_run
 
@@ -44,8 +47,13 @@ def machine() -> dict[str, Any]:
     return describe()
 
 
-def vector_env_rate(cls: type, steps: int) -> float:
-    envs = cls([functools.partial(make_env, TASK, seed=0)] * 32, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+def vector_env_rate(kind: str, steps: int) -> float:
+    fns = [functools.partial(make_env, TASK, seed=0)] * 32
+    if kind == "sharded":
+        envs: gym.vector.VectorEnv = ShardedVectorEnv(fns, num_workers=2)
+    else:
+        cls = gym.vector.SyncVectorEnv if kind == "sync" else gym.vector.AsyncVectorEnv
+        envs = cls(fns, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     envs.reset(seed=list(range(32)))
     actions = np.zeros((32, 6), np.float32)
     started = time.perf_counter()
@@ -56,12 +64,12 @@ def vector_env_rate(cls: type, steps: int) -> float:
     return rate
 
 
-def loop_rate(algo: str, aux: str, rollouts: int) -> dict[str, float]:
+def loop_rate(algo: str, aux: str, rollouts: int, vector_env: str = "sync") -> dict[str, float]:
     """Env steps/s of the loop after its first (warm-up) rollout."""
     # Warm-up: the two rollouts of the unsupervised phase (walker's first complete episodes end at
     # 32k); then ``rollouts`` measured rollouts, each followed by a session (K = one rollout).
     overrides = {"threads": 2, "eval_every": 10**9, "checkpoint_every": 10**9, "prefppo.unsup_steps": 32_000,
-                 "pebble.session_every": 16_000, "steps": 32_000 + 16_000 * rollouts}
+                 "pebble.session_every": 16_000, "steps": 32_000 + 16_000 * rollouts, "prefppo.vector_env": vector_env}
     if algo == "prefppo":
         overrides |= {"pebble.feedback": 50 * rollouts, "pebble.queries_per_session": 50}  # a session per rollout
     config = resolve_config(TASK, algo=algo, aux=aux, overrides=overrides)
@@ -88,12 +96,13 @@ def main() -> None:
     args = parser.parse_args()
     rollouts = 1 if args.quick else args.rollouts
     figures: dict[str, dict[str, Any]] = {}
-    for name, cls in (("sync", gym.vector.SyncVectorEnv), ("async", gym.vector.AsyncVectorEnv)):
-        figures[f"vector_env/{name}"] = {"env_steps_per_s": vector_env_rate(cls, 100 if args.quick else 300)}
+    for name in ("sync", "async", "sharded"):
+        figures[f"vector_env/{name}"] = {"env_steps_per_s": vector_env_rate(name, 100 if args.quick else 300)}
         print(f"vector_env/{name:8s} {figures[f'vector_env/{name}']['env_steps_per_s']:8.0f} env steps/s (32 walker envs)")
-    for algo, aux in (("ppo", "none"), ("prefppo", "none"), ("prefppo", "reed-contrastive")):
-        name = algo if aux == "none" else f"{algo}+{aux}"
-        figures[name] = loop_rate(algo, aux, rollouts)
+    for algo, aux, vector_env in (("ppo", "none", "sync"), ("ppo", "none", "sharded"), ("prefppo", "none", "sync"),
+                                  ("prefppo", "reed-contrastive", "sync")):
+        name = (algo if aux == "none" else f"{algo}+{aux}") + ("" if vector_env == "sync" else f"/{vector_env}")
+        figures[name] = loop_rate(algo, aux, rollouts, vector_env)
         print(f"{name:26s} {figures[name]['env_steps_per_s']:8.0f} env steps/s (whole loop, {rollouts} rollouts of 16k)")
     result = {"machine": machine(), "torch_threads": torch.get_num_threads(), "figures": figures,
               "date": time.strftime("%Y-%m-%d %H:%M:%S")}

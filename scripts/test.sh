@@ -4,4 +4,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -x .venv/bin/python ] || bash scripts/install.sh
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
+# Tests run in REEDRL_TEST_WORKERS processes (pytest-xdist; default 2, one per core of the
+# target machine; 0 runs them in this process), each with one torch/OpenMP thread: two
+# processes with two spinning OpenMP threads each on two cores run 10x slower, not faster.
+workers="${REEDRL_TEST_WORKERS:-2}"
+if [ "$workers" -gt 0 ]; then
+  export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
+  exec .venv/bin/python -m pytest -q -n "$workers" "$@"
+fi
 exec .venv/bin/python -m pytest -q "$@"
