@@ -12,21 +12,33 @@ step's SAC update is replaced by a bilevel update (BASELINES.md section 2, [MRN]
    model's optimiser steps on that loss, which reaches r_hat through the inner step;
 3. a normal SAC update on the same batch with the updated (detached) reward follows.
 
-This module holds the pure parts: :func:`outer_loss` (steps 1-2, a loss the caller
-back-propagates into the reward model) and :func:`bilevel_due` (the schedule).
+This module holds the pure parts, :func:`outer_loss` (steps 1-2, a loss the caller
+back-propagates into the reward model) and :func:`bilevel_due` (the schedule), and
+:class:`BilevelUpdate`, the component the PEBBLE loop calls (``reward_trainer=mrn``); the loop
+then runs the normal SAC update on the returned batch and relabels its buffer.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 from torch.func import functional_call
 
 from reedrl.errors import ConfigError
+
+if TYPE_CHECKING:
+    from reedrl.agents.sac import SACAgent, SACConfig
+    from reedrl.algorithms.config import PebbleConfig
+    from reedrl.data.preferences import PreferenceDataset
+    from reedrl.data.transitions import TransitionBatch
+    from reedrl.rewards.ensemble import RewardEnsemble
 
 
 @dataclass(frozen=True)
@@ -204,3 +216,71 @@ def _check_shapes(
 def _is_int(value: object) -> bool:
     """An integer that is not a bool (numpy integers register as ``numbers.Integral``)."""
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+class _HasOptimizer(Protocol):
+    optimizer: torch.optim.Optimizer
+
+
+class BilevelUpdate:
+    """MRN's bilevel step as a PEBBLE loop component (BASELINES.md section 2, ``bilevel_update``).
+
+    ``reward_trainer``: the Bradley-Terry trainer whose Adam (``optimizer``, the reward ensemble's,
+    lr ``reward.lr``) takes the outer step, as MRN's ``reward_model.opt``. The outer pairs are the
+    ``mrn.outer_pairs`` (None: M) most recent labelled queries of ``preferences``.
+    """
+
+    def __init__(
+        self,
+        config: MRNConfig,
+        schedule: PebbleConfig,
+        sac: SACConfig,
+        reward_model: RewardEnsemble,
+        reward_trainer: _HasOptimizer,
+        preferences: PreferenceDataset,
+    ) -> None:
+        self.config, self.schedule, self.sac = config, schedule, sac
+        self.reward_model, self.reward_trainer, self.preferences = reward_model, reward_trainer, preferences
+        self.outer_pairs = config.outer_pairs or schedule.queries_per_session
+
+    def due(self, step: int, feedback_used: int) -> bool:
+        """Whether ``step``'s SAC update is the bilevel one (:func:`bilevel_due`)."""
+        return bilevel_due(step, self.config.num_meta_steps, self.schedule.first_session_step, feedback_used, self.schedule.feedback)
+
+    def update(self, agent: SACAgent, batch: TransitionBatch) -> tuple[dict[str, float], TransitionBatch]:
+        """One outer step of the reward model on ``batch``; returns ``mrn/*`` metrics and the
+        batch with its rewards moved by the change of r_hat (the SAC update that follows trains
+        on the updated reward, MRN L249).
+
+        The inner reward is ``r_hat(s, a) + (batch.rewards - r_hat(s, a).detach())``: equal to
+        what SAC trains on (r_hat as last relabelled, plus RUNE's weighted bonus when one is on),
+        differentiable through r_hat only.
+        """
+        device = batch.obs.device
+        obs_1, act_1, obs_2, act_2, labels = self.preferences.latest_labelled(self.outer_pairs)
+
+        def first(x: np.ndarray) -> torch.Tensor:
+            return torch.as_tensor(x[:, 0], dtype=torch.float32, device=device)
+
+        with torch.no_grad():
+            alpha = agent.log_alpha.exp()
+            next_actions, next_log_prob = agent.actor.sample(batch.next_obs, agent.generator)
+            target_q = agent.critic_target(torch.cat([batch.next_obs, next_actions], dim=-1)).amin(dim=0)
+            target_v = target_q - alpha * next_log_prob  # (B, 1)
+        self.reward_model.train()
+        r_hat = self.reward_model.members_forward(batch.obs, batch.actions).mean(dim=0).unsqueeze(-1)  # (B, 1)
+        rewards = r_hat + (batch.rewards - r_hat.detach())
+        loss = outer_loss(
+            agent.critic, self.sac.critic_lr, batch.obs, batch.actions, rewards,
+            batch.not_terminated,  # the bootstrap mask (1 at time-limit truncation): MRN's not_done is a fault
+            target_v, first(obs_1), first(act_1), first(obs_2), first(act_2),
+            torch.as_tensor(labels, dtype=torch.float32, device=device), self.config.outer_weight, self.sac.discount,
+        )
+        optimizer = self.reward_trainer.optimizer
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward(inputs=list(self.reward_model.parameters()))
+        optimizer.step()
+        with torch.no_grad():
+            r_new = self.reward_model.members_forward(batch.obs, batch.actions).mean(dim=0).unsqueeze(-1)
+        moved = dataclasses.replace(batch, rewards=batch.rewards + (r_new - r_hat.detach()))
+        return {"mrn/outer_loss": float(loss.detach()), "mrn/outer_pairs": float(len(labels))}, moved

@@ -9,7 +9,10 @@ the environment's reward. ``algo=pebble`` follows SPEC.md's timeline:
    critic reset and ``reset_updates`` updates in place of that step's one (B-Pref
    ``update_after_reset``: actor and target on the schedules of their own index);
 4. a session every ``session_every`` (K) steps while feedback remains, each followed by a
-   relabel; SAC trains on r_hat throughout.
+   relabel; SAC trains on r_hat throughout. With MRN (``reward_trainer=mrn``), every
+   ``mrn.num_meta_steps`` steps while feedback remains the reward model first takes MRN's
+   bilevel step on that step's batch (:class:`reedrl.algorithms.mrn.BilevelUpdate`), then SAC
+   updates on the same batch and the buffer is relabelled.
 
 A pixel reward model (``reward.obs=pixels``) sees a frame of every buffered observation:
 the loop renders one after each reset and each step (the policy still acts on state), and the
@@ -36,6 +39,7 @@ import torch
 from reedrl.agents import SACAgent, StateEntropyReward
 from reedrl.algorithms.evaluation import evaluate_policy, maybe_evaluate
 from reedrl.algorithms.hooks import LoopHook, RewardTrainer
+from reedrl.algorithms.mrn import BilevelUpdate
 from reedrl.algorithms.session import FeedbackSession, session_for
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
@@ -86,6 +90,8 @@ class LoopComponents:
     bonus: RuneBonus | None = None
     """Exploration bonus on r_hat (``bonus=rune``): the buffer stores it per transition and
     batches train on ``r_hat + bonus.weight(step) * bonus``."""
+    bilevel: BilevelUpdate | None = None
+    """MRN's bilevel step (``reward_trainer=mrn``), run in place of its due steps' plain update."""
     frozen_reward: RewardEnsemble | None = None
     """Reward reuse (``algo=sac`` with ``reward_from``): SAC trains on this frozen r_hat."""
     render_frame: Callable[[gym.Env], np.ndarray] | None = None
@@ -163,9 +169,17 @@ class PebbleLoop:
                 # Metrics cost a host sync and a few ops (~3-8% of a small update): only when logged.
                 logged = s.step % self.update_metrics_every == 0
                 intrinsic = p.learns_reward and s.step < pebble.first_session_step
-                metrics = p.agent.update(self._sample_batch(intrinsic=intrinsic), s.step, return_metrics=logged)
-                if logged:
-                    self.emit("update", s, metrics)
+                batch = self._sample_batch(intrinsic=intrinsic)
+                if p.bilevel is not None and p.bilevel.due(s.step, s.feedback_used):
+                    # MRN: the reward's outer step, then SAC on the same batch, then a relabel.
+                    meta_metrics, batch = p.bilevel.update(p.agent, batch)
+                    metrics = p.agent.update(batch, s.step, return_metrics=True)
+                    self._relabel({})
+                    self.emit("update", s, {**metrics, **meta_metrics})
+                else:
+                    metrics = p.agent.update(batch, s.step, return_metrics=logged)
+                    if logged:
+                        self.emit("update", s, metrics)
 
             # ---------------------------------------------------- step the environment
             next_obs, true_reward, terminated, truncated, info = p.env.step(action)
@@ -240,11 +254,23 @@ class PebbleLoop:
     def _feedback_session(self, first: bool) -> None:
         """The shared feedback session (:class:`FeedbackSession`), then the relabel of the
         whole buffer with the new reward (and RUNE's bonus)."""
-        p, s, pebble = self.parts, self.state, self.config.pebble
-        assert self.session is not None and p.reward_model is not None
+        p, s = self.parts, self.state
+        assert self.session is not None
         started = time.perf_counter()
         metrics = self.session.run(s, p.buffer, first)
         relabelling = time.perf_counter()
+        self._relabel(metrics)
+        s.sessions += 1
+        done = time.perf_counter()
+        metrics["time/relabel_s"] = done - relabelling
+        metrics["time/session_s"] = done - started
+        self.emit("session", s, metrics)
+
+    def _relabel(self, metrics: dict[str, float]) -> None:
+        """Relabel the whole buffer with the current reward (a hook's, else the ensemble mean;
+        with RUNE's bonus too, whose metrics go into ``metrics``)."""
+        p, s, pebble = self.parts, self.state, self.config.pebble
+        assert self.session is not None and p.reward_model is not None
         frames = p.reward_model.observes_frames  # relabel on frames, not states
         relabel = self.session.relabel_fn(s, p.buffer)
         if p.bonus is not None:
@@ -257,11 +283,6 @@ class PebbleLoop:
             metrics["rune/bonus_mean"] = float(p.buffer.bonuses[: len(p.buffer)].mean())
         else:
             p.buffer.relabel(relabel or p.reward_model.predict, chunk_size=pebble.relabel_chunk, frames=frames)
-        s.sessions += 1
-        done = time.perf_counter()
-        metrics["time/relabel_s"] = done - relabelling
-        metrics["time/session_s"] = done - started
-        self.emit("session", s, metrics)
 
     def _maybe_evaluate(self, final: bool = False) -> None:
         maybe_evaluate(self.state, self.config, self.evaluate, self.emit, final)

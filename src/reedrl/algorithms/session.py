@@ -10,6 +10,11 @@ A session (SPEC.md, "Query selection"; paper Alg. 1):
    appended to the durable preference log;
 5. the reward model is trained on every labelled pair, then the hooks' ``after_reward_update``.
 
+With SURF (``reward_trainer=surf``) the stored segments have ``l + 2w`` steps and the teacher
+labels their centre ``l`` (:func:`reedrl.rewards.surf.label_stored_pairs`), and after the
+labelled pairs ``M * inv_label_ratio`` uniform pairs join the trainer's unlabelled pool, whose
+segments the trainer receives (BASELINES.md section 1, "Session").
+
 What a loop does with the new reward (PEBBLE relabels its replay buffer, PrefPPO scores its
 next rollouts) is the loop's business: :meth:`FeedbackSession.relabel_fn` gives the reward
 function a hook asks for, if any. REED, RUNE, SURF and MRN plug in here and in the loops'
@@ -30,9 +35,12 @@ from reedrl.algorithms.hooks import LoopHook, RewardTrainer, SessionContext
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer, RewardFunction
 from reedrl.data.segments import SegmentPairs, Segments
+from reedrl.data.unlabelled import UnlabelledPool
 from reedrl.queries import make_sampler
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
+from reedrl.rewards.surf import label_stored_pairs
+from reedrl.rewards.trainers import SURFRewardTrainer
 from reedrl.teachers.base import Teacher
 
 if TYPE_CHECKING:
@@ -71,9 +79,14 @@ def session_for(parts: PreferenceComponents) -> FeedbackSession | None:
         return None
     assert parts.reward_model is not None and parts.reward_trainer is not None and parts.teacher is not None
     assert parts.sampler is not None and parts.preferences is not None
+    trainer = parts.reward_trainer
+    surf = isinstance(trainer, SURFRewardTrainer)
     return FeedbackSession(
-        parts.config.pebble, parts.reward_model, parts.reward_trainer, parts.teacher, parts.sampler,
+        parts.config.pebble, parts.reward_model, trainer, parts.teacher, parts.sampler,
         parts.preferences, parts.hooks, parts.rngs, parts.config.reward.batch_size,
+        window=trainer.window if surf else 0,
+        unlabelled=trainer.pool if surf else None,
+        unlabelled_per_query=parts.config.surf.inv_label_ratio if surf else 0,
     )
 
 
@@ -81,8 +94,11 @@ class FeedbackSession:
     """Selects, labels and learns from one session's queries; see the module docstring.
 
     ``schedule``: the feedback settings (budget, M, segment length, sampler candidates, recent
-    episodes); ``rngs``: the loop's named generators (``segments``, ``sampler``, ``hooks``), so
-    a session draws exactly what it drew when it was a method of the PEBBLE loop.
+    episodes); ``rngs``: the loop's named generators (``segments``, ``sampler``, ``hooks``, and
+    ``unlabelled`` with a pool), so a session draws exactly what it drew when it was a method of
+    the PEBBLE loop. ``window``: steps stored on each side of the labelled ``l`` (SURF's w; 0
+    otherwise); ``unlabelled``: a pool that gets ``unlabelled_per_query`` uniform pairs per
+    query of every session and whose segments the trainer gets as ``unlabelled=`` (SURF).
     """
 
     def __init__(
@@ -96,10 +112,15 @@ class FeedbackSession:
         hooks: Sequence[LoopHook],
         rngs: dict[str, np.random.Generator],
         reward_batch_size: int | None,
+        window: int = 0,
+        unlabelled: UnlabelledPool | None = None,
+        unlabelled_per_query: int = 0,
     ) -> None:
         self.schedule, self.reward_model, self.reward_trainer = schedule, reward_model, reward_trainer
         self.teacher, self.sampler, self.preferences = teacher, sampler, preferences
         self.hooks, self.rngs, self.reward_batch_size = list(hooks), rngs, reward_batch_size
+        self.window, self.unlabelled, self.unlabelled_per_query = window, unlabelled, unlabelled_per_query
+        self.stored_length = schedule.segment_length + 2 * window
         self._uniform = make_sampler("uniform")
 
     def due(self, state: FeedbackCounters, step: int) -> bool:
@@ -141,9 +162,14 @@ class FeedbackSession:
 
         state.feedback_used += num_queries
         state.feedback_labelled += int(np.count_nonzero(~np.isnan(labels)))
+        extra = {}
+        if self.unlabelled is not None:
+            # SURF: after the labelled pairs, whatever the sampler; the last session's cut M cuts them too.
+            self.unlabelled.draw(buffer, num_queries * self.unlabelled_per_query, self.rngs["unlabelled"])
+            extra["unlabelled"] = self.unlabelled.segments(buffer, frames=self.reward_model.observes_frames)
         if self.preferences.num_labelled > 0:
             arrays = self.preferences.training_arrays(frames=self.reward_model.observes_frames)
-            metrics.update(self.reward_trainer.train(*arrays, batch_size=self.reward_batch_size or num_queries))
+            metrics.update(self.reward_trainer.train(*arrays, batch_size=self.reward_batch_size or num_queries, **extra))
             state.reward_accuracy = float(metrics.get("reward/accuracy", math.nan))
         for hook in self.hooks:
             metrics.update(hook.after_reward_update(self.context(state, buffer)))
@@ -170,7 +196,7 @@ class FeedbackSession:
     # ------------------------------------------------------------------ pieces
     def _draw_candidates(self, buffer: ReplayBuffer, count: int) -> SegmentPairs:
         schedule = self.schedule
-        segments = buffer.sample_segments(2 * count, schedule.segment_length, self.rngs["segments"], schedule.recent_episodes)
+        segments = buffer.sample_segments(2 * count, self.stored_length, self.rngs["segments"], schedule.recent_episodes)
         return SegmentPairs(segments.subset(np.arange(count)), segments.subset(np.arange(count, 2 * count)))
 
     def _labelled_pairs(self) -> SegmentPairs | None:
@@ -199,10 +225,10 @@ class FeedbackSession:
             return stored[: len(queries)].copy()
         if teacher.costly:
             missing = queries.subset(np.arange(num_stored, len(queries)))
-            fresh = teacher.label(missing.first.true_rewards, missing.second.true_rewards)
+            fresh = label_stored_pairs(teacher, missing.first.true_rewards, missing.second.true_rewards, self.window)
             labels = np.concatenate([stored[:num_stored], fresh])
         else:
-            labels = teacher.label(queries.first.true_rewards, queries.second.true_rewards)
+            labels = label_stored_pairs(teacher, queries.first.true_rewards, queries.second.true_rewards, self.window)
             labels[:num_stored] = stored[:num_stored]
         if num_stored < len(queries):
             new = queries.subset(np.arange(num_stored, len(queries)))

@@ -15,11 +15,14 @@ from reedrl.agents import SACConfig
 from reedrl.agents.ppo import PPOConfig
 from reedrl.agents.state_entropy import StateEntropyConfig
 from reedrl.algorithms.config import PebbleConfig, PrefPPOConfig
+from reedrl.algorithms.mrn import MRNConfig
 from reedrl.envs.pixels import PixelConfig
 from reedrl.errors import ConfigError
 from reedrl.reed.config import REEDConfig
 from reedrl.rewards import RewardModelConfig
 from reedrl.rewards.rune import RuneConfig
+from reedrl.rewards.surf import SURFConfig
+from reedrl.rewards.trainers import REWARD_TRAINERS
 
 ALGORITHMS = ("sac", "pebble", "ppo", "prefppo")
 """``sac``: SAC on the ground-truth reward (the normalised-return reference); ``pebble``: PEBBLE;
@@ -83,6 +86,15 @@ class RunConfig:
     """Exploration bonus on the learned reward: none, or rune (RUNE: r_hat's ensemble std,
     weighted by a decaying beta_t; combines with any ``aux``)."""
     rune: RuneConfig = field(default_factory=RuneConfig)
+    reward_trainer: str = "bt"
+    """How the reward learns from preferences: bt (PEBBLE's Bradley-Terry training), surf (SURF:
+    semi-supervised pseudo-labels on temporal crops, ``surf.*``) or mrn (MRN: Bradley-Terry plus a
+    bilevel step through SAC's critic, ``mrn.*``; PEBBLE on states only). Combines with any
+    ``aux`` and ``bonus``."""
+    surf: SURFConfig = field(default_factory=SURFConfig)
+    """SURF's settings (used with ``reward_trainer=surf``)."""
+    mrn: MRNConfig = field(default_factory=MRNConfig)
+    """MRN's settings (used with ``reward_trainer=mrn``)."""
     pixels: PixelConfig = field(default_factory=PixelConfig)
     """Rendering of the frames a pixel reward model sees (used with ``reward.obs=pixels``)."""
     reward_from: str | None = None
@@ -112,6 +124,7 @@ class RunConfig:
             raise ConfigError(
                 f"bonus={self.bonus} needs --algo pebble or prefppo (it scores the learned reward's ensemble), got algo={self.algo}"
             )
+        self._check_reward_trainer()
         if self.algo == "prefppo" and self.reward.obs == "pixels":
             raise ConfigError("reward.obs=pixels is PEBBLE's only (the paper evaluates image rewards on PEBBLE): use --algo pebble")
         if self.reward_from is not None and self.algo != "sac":
@@ -139,6 +152,29 @@ class RunConfig:
                 f"{entropy_k}) needs k + 1 states, got {self.prefppo.num_envs}"
             )
         _check_learning_rates(self)
+
+    def _check_reward_trainer(self) -> None:
+        """Combinations of ``--reward-trainer`` that cannot work, each refused naming both flags."""
+        name = self.reward_trainer
+        if name not in REWARD_TRAINERS:
+            raise ConfigError(f"unknown reward_trainer {name!r}; valid choices: {', '.join(REWARD_TRAINERS)}")
+        if name != "bt" and self.algo not in PREFERENCE_ALGORITHMS:
+            raise ConfigError(f"--reward-trainer {name} needs --algo pebble or prefppo (it trains the learned reward), got --algo {self.algo}")
+        if name == "mrn" and self.algo != "pebble":
+            raise ConfigError(f"--reward-trainer mrn needs --algo pebble: its bilevel step differentiates SAC's critic update, "
+                              f"and --algo {self.algo} has no critic")
+        if name == "mrn" and self.reward.obs == "pixels":
+            raise ConfigError("--reward-trainer mrn cannot take --reward-obs pixels: its bilevel step scores SAC's replay batch "
+                              "with r_hat, and that batch holds states, not frames")
+        if name == "surf":
+            self.surf.stored_length(self.pebble.segment_length)  # the shortest crop must keep a step
+
+    @property
+    def stored_segment_length(self) -> int:
+        """Steps per stored query segment: l, or SURF's l + 2 surf.window (the teacher labels the centre l)."""
+        if self.reward_trainer == "surf":
+            return self.surf.stored_length(self.pebble.segment_length)
+        return self.pebble.segment_length
 
     @property
     def reed_objective(self) -> str | None:

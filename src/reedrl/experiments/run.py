@@ -15,7 +15,8 @@ import torch
 
 from reedrl.agents import PPOAgent, SACAgent, StateEntropyReward
 from reedrl.agents.state_entropy import StateEntropyConfig
-from reedrl.algorithms.hooks import LoopHook
+from reedrl.algorithms.hooks import LoopHook, RewardTrainer
+from reedrl.algorithms.mrn import BilevelUpdate
 from reedrl.algorithms.pebble import LoopComponents, LoopState, PebbleLoop
 from reedrl.algorithms.prefppo import (
     ObservationNormalizer,
@@ -43,14 +44,15 @@ from reedrl.experiments.reward_reuse import (
 from reedrl.experiments.rundir import RunDirectory
 from reedrl.queries import make_sampler
 from reedrl.queries.base import QuerySampler
-from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble
+from reedrl.rewards import RewardEnsemble
 from reedrl.rewards.rune import RuneBonus
+from reedrl.rewards.trainers import make_reward_trainer
 from reedrl.teachers import make_teacher
 from reedrl.teachers.base import Teacher
 from reedrl.utils.device import resolve_device
 from reedrl.utils.rng import derive_seed, numpy_generator, torch_generator
 
-RNG_STREAMS = ("actions", "replay", "segments", "sampler", "hooks", "probe")
+RNG_STREAMS = ("actions", "replay", "segments", "sampler", "hooks", "probe", "unlabelled")
 UPDATE_LOG_EVERY = 1000
 
 
@@ -94,6 +96,8 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
         parts.teacher, parts.sampler, parts.preferences = preference.teacher, preference.sampler, preference.preferences
         parts.hooks.extend(preference.hooks)
         parts.bonus = preference.bonus
+        if config.reward_trainer == "mrn":
+            parts.bilevel = BilevelUpdate(config.mrn, config.pebble, config.sac, parts.reward_model, preference.reward_trainer, parts.preferences)
     return parts
 
 
@@ -102,7 +106,7 @@ class PreferenceParts:
     """The preference-learning components PEBBLE and PrefPPO share."""
 
     reward_model: RewardEnsemble
-    reward_trainer: PreferenceRewardTrainer
+    reward_trainer: RewardTrainer
     teacher: Teacher
     sampler: QuerySampler
     preferences: PreferenceDataset
@@ -143,10 +147,13 @@ def preference_parts(
     if resume and run_dir.preferences_path.exists():
         preferences = PreferenceDataset.open(run_dir.preferences_path)
     else:
-        preferences = PreferenceDataset.create(run_dir.preferences_path, obs_dim, act_dim, pebble.segment_length, frame_shape=frames)
+        preferences = PreferenceDataset.create(run_dir.preferences_path, obs_dim, act_dim, config.stored_segment_length, frame_shape=frames)
     return PreferenceParts(
         reward_model=reward_model,
-        reward_trainer=PreferenceRewardTrainer(reward_model, config.reward, rng=numpy_generator(config.seed, "reward-trainer")),
+        reward_trainer=make_reward_trainer(
+            config.reward_trainer, reward_model, config.reward, numpy_generator(config.seed, "reward-trainer"),
+            surf=config.surf, segment_length=pebble.segment_length, recent_episodes=pebble.recent_episodes,
+        ),
         teacher=make_teacher(
             pebble.teacher, segment_length=pebble.segment_length, episode_length=episode_length,
             seed=derive_seed(config.seed, "teacher"), **pebble.teacher_overrides,

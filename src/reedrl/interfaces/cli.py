@@ -34,6 +34,10 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--bonus", help="exploration bonus on the learned reward: none (default) or rune (RUNE: the reward ensemble's std)"
     )
+    train.add_argument(
+        "--reward-trainer", help="how the reward learns from labels: bt (default, PEBBLE's Bradley-Terry), surf (SURF: "
+        "pseudo-labels on temporal crops) or mrn (MRN: plus a bilevel step through SAC's critic; --algo pebble)",
+    )
     train.add_argument("--reward-net", help="reward network: base (PEBBLE) or saf (the SAF ablation; REED and pixels imply saf)")
     train.add_argument(
         "--reward-obs",
@@ -110,7 +114,7 @@ def _train(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {}
     for flag, key in (("reward_net", "reward.network"), ("reward_obs", "reward.obs"), ("teacher", "pebble.teacher"),
                       ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"), ("steps", "steps"), ("device", "device"),
-                      ("reward_from", "reward_from"), ("bonus", "bonus")):
+                      ("reward_from", "reward_from"), ("bonus", "bonus"), ("reward_trainer", "reward_trainer")):
         if getattr(args, flag) is not None:
             overrides[key] = getattr(args, flag)
     overrides["seed"] = args.seed

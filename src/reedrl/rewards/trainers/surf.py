@@ -1,0 +1,218 @@
+"""SURF's reward update (Park et al., ICLR 2022): labelled pairs plus pseudo-labelled ones, on
+temporal crops (BASELINES.md section 1, "Reward training"; [SURF]
+``train_PEBBLE_semi_dataaug.py::learn_reward``, ``reward_model_semi_dataaug.py::semi_train_reward``).
+
+Each of ``ceil(reward_update * N / labelled_batch)`` iterations (no early stop) takes one Adam
+step over all members on the sum over members of
+
+    CE(cropped labelled logits, label) + lambda_u * mean_U(CE(cropped unlabelled logits, y~) * keep)
+
+where member e's labelled (unlabelled) minibatch is the next ``labelled_batch``
+(``labelled_batch * mu``) indices of its own permutation of the labelled pairs (the pool), one
+crop length per pair is shared by both segments with independent starts (fresh masks every
+member, iteration and batch), and y~ / keep are member e's own pseudo-labels from its forward
+pass on the un-augmented centre (``max p >= tau``), recomputed at every iteration.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from reedrl.data.unlabelled import UnlabelledPool
+from reedrl.errors import ConfigError
+from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
+from reedrl.rewards.losses import preference_accuracy_counts
+from reedrl.rewards.surf import SURFConfig, pseudo_labels, temporal_crop_masks, unlabelled_loss
+from reedrl.utils.rng import require_generator
+
+SegmentArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""``(obs_1, act_1, obs_2, act_2)`` of stored pairs: ``(N, S, *obs_shape)``, ``(N, S, act_dim)``."""
+
+
+class SURFRewardTrainer:
+    """The ``surf`` reward trainer. It owns the :class:`UnlabelledPool` the feedback session
+    fills (``pool``); ``train`` receives the pool's segments as ``unlabelled``.
+
+    ``segment_length`` is l, the labelled centre; stored segments have ``S = l + 2 window``.
+    """
+
+    def __init__(
+        self,
+        ensemble: RewardEnsemble,
+        config: RewardModelConfig,
+        surf: SURFConfig,
+        segment_length: int,
+        rng: np.random.Generator,
+        recent_episodes: int = 100,
+    ) -> None:
+        self.rng = require_generator(rng, "SURFRewardTrainer")
+        self.ensemble, self.config, self.surf = ensemble, config, surf
+        self.segment_length = segment_length
+        self.stored_length = surf.stored_length(segment_length)
+        # SURF: one Adam over all members at the reward lr (3e-4), as B-Pref's trainer.
+        self.optimizer = torch.optim.Adam(ensemble.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay)
+        self.pool = UnlabelledPool(surf.unlabelled_capacity, self.stored_length, recent_episodes)
+        # Per-member permutations and cursors persist across iterations (and sessions, as the
+        # reference's ``self.*_idx`` state), so each member walks its whole shuffled set.
+        self._order: dict[str, np.ndarray] = {}
+        self._cursor: dict[str, int] = {}
+
+    @property
+    def window(self) -> int:
+        """w: steps stored on each side of the labelled centre."""
+        return self.surf.window
+
+    def train(
+        self,
+        obs_1: np.ndarray,
+        act_1: np.ndarray,
+        obs_2: np.ndarray,
+        act_2: np.ndarray,
+        labels: np.ndarray,
+        batch_size: int | None = None,
+        unlabelled: SegmentArrays | None = None,
+    ) -> dict[str, float]:
+        """One SURF reward update on P labelled stored pairs ``(P, S, ...)`` with labels ``(P,)``
+        in [0, 1] and the unlabelled pool's pairs ``(U, S, ...)`` (None or U = 0: supervised
+        crops only). ``batch_size`` is ignored: SURF's labelled batch is
+        ``surf.labelled_batch`` (128, not M; set it to M for the paper's batch = M option).
+
+        Metrics: ``reward/loss`` (mean per-member supervised CE over the iterations),
+        ``reward/accuracy`` (members' mean accuracy on the labelled centres after training, as
+        SURF's ``get_train_acc``), ``reward/epochs`` (iterations * labelled_batch / P),
+        ``reward/num_pairs``, ``surf/iterations``, ``surf/unlabelled_pairs``,
+        ``surf/unlabelled_loss`` and ``surf/pseudo_kept`` (share of unlabelled pairs whose
+        pseudo-label was kept).
+        """
+        del batch_size
+        surf, ensemble, device = self.surf, self.ensemble, self.ensemble.device
+        labelled = self._device_pairs(obs_1, act_1, obs_2, act_2)
+        if labels.shape != (labelled[0].shape[1],) or np.isnan(labels).any() or ((labels < 0) | (labels > 1)).any():
+            raise ConfigError("labels: expected (P,) values in [0, 1] (skipped queries are not training data)")
+        targets = torch.as_tensor(labels, dtype=torch.float32, device=device)
+        num_pairs = targets.shape[0]
+        pool = self._device_pairs(*unlabelled) if unlabelled is not None and len(unlabelled[0]) else None
+        num_unlabelled = 0 if pool is None else pool[0].shape[1]
+        iterations = surf.num_iterations(num_pairs)
+        members = ensemble.num_members
+
+        ensemble.train()
+        sup_sum, unsup_sum, kept_sum = 0.0, 0.0, 0.0
+        for _ in range(iterations):
+            index = self._next_indices("labelled", num_pairs, min(surf.labelled_batch, num_pairs))  # (E, b)
+            parts = [self._cropped_logits(labelled, index)]
+            if pool is not None:
+                u_index = self._next_indices("unlabelled", num_unlabelled, min(surf.labelled_batch * surf.mu, num_unlabelled))
+                parts.append(self._cropped_logits(pool, u_index))
+            logits, _ = parts[0]
+            sup_target = targets[torch.from_numpy(index).to(device)]  # (E, b)
+            keep_all = torch.ones_like(sup_target, dtype=torch.bool)
+            # The supervised CE against [y, 1 - y] (0.5 = equal) is the masked loss with every pair kept.
+            sup = unlabelled_loss(logits, sup_target, keep_all, 1.0)
+            loss = sup
+            if pool is not None:
+                u_logits, (u_r1, u_r2) = parts[1]
+                pseudo, keep = pseudo_labels(u_r1, u_r2, surf.window, surf.tau)
+                unsup = unlabelled_loss(u_logits, pseudo, keep, surf.lambda_u)
+                loss = loss + unsup
+                unsup_sum += float(unsup.detach()) / members
+                kept_sum += float(keep.float().mean())
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            sup_sum += float(sup.detach()) / members
+        accuracy = self._centre_accuracy(labelled, targets)
+        steps = max(iterations, 1)
+        return {
+            "reward/loss": sup_sum / steps if iterations else float("nan"),
+            "reward/accuracy": accuracy,
+            "reward/epochs": iterations * min(surf.labelled_batch, num_pairs) / num_pairs,
+            "reward/num_pairs": float(num_pairs),
+            "surf/iterations": float(iterations),
+            "surf/unlabelled_pairs": float(num_unlabelled),
+            "surf/unlabelled_loss": unsup_sum / steps if pool is not None and iterations else float("nan"),
+            "surf/pseudo_kept": kept_sum / steps if pool is not None and iterations else float("nan"),
+        }
+
+    # ------------------------------------------------------------------ pieces
+    def _device_pairs(self, obs_1: np.ndarray, act_1: np.ndarray, obs_2: np.ndarray, act_2: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Stacked ``(2, N, S, *obs_shape)`` obs and ``(2, N, S, act_dim)`` actions on the device
+        (frames stay uint8; the encoder scales each gathered batch)."""
+        if obs_1.shape != obs_2.shape or act_1.shape != act_2.shape or obs_1.shape[:2] != act_1.shape[:2]:
+            raise ConfigError(f"obs/act: mismatched shapes {obs_1.shape}, {act_1.shape}, {obs_2.shape}, {act_2.shape}")
+        if obs_1.shape[0] == 0:
+            raise ConfigError("labels: no labelled pairs to train on")
+        if obs_1.shape[1] != self.stored_length:
+            raise ConfigError(
+                f"SURF: stored segments must have l + 2 * surf.window = {self.stored_length} steps, got {obs_1.shape[1]}"
+            )
+        dtype = np.uint8 if obs_1.dtype == np.uint8 else np.float32
+        device = self.ensemble.device
+        obs = torch.from_numpy(np.stack([obs_1, obs_2]).astype(dtype, copy=False)).to(device)
+        act = torch.from_numpy(np.stack([act_1, act_2]).astype(np.float32, copy=False)).to(device)
+        return obs, act
+
+    def _next_indices(self, key: str, size: int, batch: int) -> np.ndarray:
+        """Member e's next ``batch`` indices of its own permutation of ``range(size)``, ``(E, b)``;
+        the permutation is redrawn when it runs out (or the set changed size) and a short
+        tail batch is taken as it is (SURF slices ``perm[start:end]``)."""
+        order = self._order.get(key)
+        if order is None or order.shape[1] != size or self._cursor[key] >= size:
+            members = self.ensemble.num_members
+            order = self.rng.permuted(np.broadcast_to(np.arange(size), (members, size)), axis=1)
+            self._order[key], self._cursor[key] = order, 0
+        start = self._cursor[key]
+        self._cursor[key] = start + batch
+        return order[:, start : start + batch]
+
+    def _cropped_logits(
+        self, pairs: tuple[torch.Tensor, torch.Tensor], index: np.ndarray
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """Member e's per-step rewards on its pairs ``index[e]`` and the cropped sums:
+        logits ``(E, b, 2)`` and per-step rewards ``(E, b, S)`` of each side."""
+        obs, act = pairs
+        members, batch = index.shape
+        stored = self.stored_length
+        rows = torch.from_numpy(np.concatenate([index, index], axis=1)).to(obs.device)  # (E, 2b)
+        side = torch.cat([torch.zeros(batch, dtype=torch.long), torch.ones(batch, dtype=torch.long)]).to(obs.device)
+        seg_obs, seg_act = obs[side, rows], act[side, rows]  # (E, 2b, S, ...)
+        step_rewards = self.ensemble.members_forward(
+            seg_obs.reshape(members, 2 * batch * stored, *seg_obs.shape[3:]),
+            seg_act.reshape(members, 2 * batch * stored, -1),
+        ).reshape(members, 2 * batch, stored)
+        mask_1, mask_2 = temporal_crop_masks(members * batch, stored, self.segment_length, self.surf.crop_range, self.rng)
+        mask_1 = torch.from_numpy(mask_1.reshape(members, batch, stored)).to(step_rewards)
+        mask_2 = torch.from_numpy(mask_2.reshape(members, batch, stored)).to(step_rewards)
+        r1, r2 = step_rewards[:, :batch], step_rewards[:, batch:]
+        logits = torch.stack([(r1 * mask_1).sum(-1), (r2 * mask_2).sum(-1)], dim=-1)
+        return logits, (r1, r2)
+
+    @torch.no_grad()
+    def _centre_accuracy(self, labelled: tuple[torch.Tensor, torch.Tensor], targets: torch.Tensor) -> float:
+        """Mean over members of the accuracy on the labelled pairs' centres (nan: no decisive label)."""
+        obs, act = labelled
+        w, stored = self.surf.window, self.stored_length
+        returns = [self.ensemble.segment_returns(obs[k][:, w : stored - w], act[k][:, w : stored - w]) for k in (0, 1)]
+        correct, decisive = preference_accuracy_counts(returns[0], returns[1], targets)
+        return float((correct / decisive).mean()) if float(decisive.sum()) > 0 else float("nan")
+
+    # ------------------------------------------------------------------ checkpointing
+    def state_dict(self) -> dict[str, Any]:
+        """Optimiser, the crop/shuffle rng, the members' permutations and the unlabelled pool."""
+        return {
+            "optimizer": self.optimizer.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "order": {k: v.copy() for k, v in self._order.items()},
+            "cursor": dict(self._cursor),
+            "pool": self.pool.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.rng.bit_generator.state = state["rng"]
+        self._order = {k: np.asarray(v).copy() for k, v in state["order"].items()}
+        self._cursor = {k: int(v) for k, v in state["cursor"].items()}
+        self.pool.load_state_dict(state["pool"])
