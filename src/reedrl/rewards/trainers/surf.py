@@ -16,6 +16,7 @@ pass on the un-augmented centre (``max p >= tau``), recomputed at every iteratio
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -211,6 +212,9 @@ class SURFRewardTrainer:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        # Optimizer.load_state_dict keeps same-device tensors by reference: copy, so a live
+        # trainer's state_dict does not tie two trainers' Adam moments together.
+        state = copy.deepcopy(state)
         self.optimizer.load_state_dict(state["optimizer"])
         self.rng.bit_generator.state = state["rng"]
         self._order = {k: np.asarray(v).copy() for k, v in state["order"].items()}

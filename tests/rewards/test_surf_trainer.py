@@ -1,0 +1,102 @@
+"""SURF's reward trainer on hand-built pairs: SURF's iteration count with no early stop, the
+labelled batch of 128 (not M), its own pseudo-labels masking the unlabelled loss, and an exact
+continuation after its state is restored."""
+
+import numpy as np
+import pytest
+import torch
+
+from reedrl.errors import ConfigError, UnknownNameError
+from reedrl.rewards import RewardEnsemble, RewardModelConfig
+from reedrl.rewards.surf import SURFConfig
+from reedrl.rewards.trainers import REWARD_TRAINERS, SURFRewardTrainer, make_reward_trainer
+
+OBS, ACT, L, W = 4, 2, 8, 2
+S = L + 2 * W
+WEIGHTS = np.array([1.0, -0.5, 0.8, 0.3])
+
+
+def pairs(n: int, seed: int) -> tuple[np.ndarray, ...]:
+    """Stored S-step pairs whose labels are the oracle's on the centre (reward linear in obs)."""
+    rng = np.random.default_rng(seed)
+    obs = [(rng.normal(size=(n, 1, OBS)) + 0.3 * rng.normal(size=(n, S, OBS))).astype(np.float32) for _ in range(2)]
+    act = [rng.normal(size=(n, S, ACT)).astype(np.float32) for _ in range(2)]
+    centre = [(o[:, W : S - W] @ WEIGHTS).sum(1) for o in obs]
+    return obs[0], act[0], obs[1], act[1], (centre[0] > centre[1]).astype(np.float32)
+
+
+def trainer(seed: int = 0, **surf: object) -> SURFRewardTrainer:
+    config = RewardModelConfig(hidden_units=32)
+    ensemble = RewardEnsemble(OBS, ACT, config, "cpu", torch.Generator().manual_seed(seed))
+    settings = SURFConfig(**{"window": W, "crop_range": 2, "reward_update": 10, **surf})
+    made = make_reward_trainer("surf", ensemble, config, np.random.default_rng(seed), surf=settings, segment_length=L)
+    assert isinstance(made, SURFRewardTrainer)
+    return made
+
+
+def test_registry_names_and_unknown_trainer() -> None:
+    assert REWARD_TRAINERS == ("bt", "surf", "mrn")
+    with pytest.raises(UnknownNameError, match="unknown reward trainer 'nope'; valid choices: bt, mrn, surf"):
+        make_reward_trainer("nope", None, RewardModelConfig(), np.random.default_rng(0))  # type: ignore[arg-type]
+
+
+def test_iterations_follow_surfs_formula_without_early_stop() -> None:
+    labelled, unlabelled = pairs(60, 0), pairs(200, 1)[:4]
+    metrics = trainer(reward_update=10).train(*labelled, batch_size=5, unlabelled=unlabelled)
+    # ceil(10 * 60 / 128) = 5 iterations even though the easy problem is learnt (no 0.97 stop)
+    assert metrics["surf/iterations"] == 5
+    assert metrics["reward/num_pairs"] == 60 and metrics["surf/unlabelled_pairs"] == 200
+    # batch_size (M) is ignored: each iteration sees min(128, 60) = 60 labelled pairs
+    assert metrics["reward/epochs"] == 5
+
+
+def test_labelled_minibatches_walk_each_members_own_permutation() -> None:
+    surf = trainer(labelled_batch=16)
+    seen = [surf._next_indices("labelled", 40, 16) for _ in range(3)]  # 16 + 16 + 8 (a short tail)
+    assert [s.shape for s in seen] == [(3, 16), (3, 16), (3, 8)]
+    walked = np.concatenate(seen, axis=1)
+    for member in walked:
+        np.testing.assert_array_equal(np.sort(member), np.arange(40))  # each member sees every pair once
+    assert not np.array_equal(walked[0], walked[1])  # in its own order
+    assert surf._next_indices("labelled", 40, 16).shape == (3, 16)  # redrawn once it ran out
+
+
+def test_learns_the_centre_preference_from_crops() -> None:
+    surf = trainer(reward_update=300)
+    train, held_out = pairs(100, 2), pairs(300, 3)
+    before = surf._centre_accuracy(surf._device_pairs(*held_out[:4]), torch.as_tensor(held_out[4]))
+    surf.train(*train, unlabelled=pairs(200, 4)[:4])
+    after = surf._centre_accuracy(surf._device_pairs(*held_out[:4]), torch.as_tensor(held_out[4]))
+    assert after > 0.85 and after > before + 0.2, (before, after)
+
+
+@pytest.mark.parametrize("tau,kept", [(0.0, 1.0), (1.0, 0.0)])
+def test_threshold_masks_the_unlabelled_loss(tau: float, kept: float) -> None:
+    """tau 0 keeps every pseudo-label; tau 1 keeps none (max p < 1 in float32 for these returns),
+    so the unlabelled loss is zero and the update is the supervised one."""
+    metrics = trainer(tau=tau).train(*pairs(30, 5), unlabelled=pairs(50, 6)[:4])
+    assert metrics["surf/pseudo_kept"] == pytest.approx(kept)
+    if kept == 0.0:
+        assert metrics["surf/unlabelled_loss"] == 0.0
+    else:
+        assert metrics["surf/unlabelled_loss"] > 0.0
+
+
+def test_restored_state_continues_exactly() -> None:
+    labelled, unlabelled = pairs(40, 7), pairs(80, 8)[:4]
+    a = trainer(seed=3)
+    a.train(*labelled, unlabelled=unlabelled)
+    b = trainer(seed=99)
+    b.ensemble.load_state_dict(a.ensemble.state_dict())
+    b.load_state_dict(a.state_dict())
+    assert a.train(*labelled, unlabelled=unlabelled) == b.train(*labelled, unlabelled=unlabelled)
+    for p, q in zip(a.ensemble.parameters(), b.ensemble.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_segments_of_the_wrong_length_and_bad_labels_are_refused() -> None:
+    obs_1, act_1, obs_2, act_2, labels = pairs(10, 9)
+    with pytest.raises(ConfigError, match="l \\+ 2 \\* surf.window = 12 steps, got 8"):
+        trainer().train(obs_1[:, :L], act_1[:, :L], obs_2[:, :L], act_2[:, :L], labels)
+    with pytest.raises(ConfigError, match="labels"):
+        trainer().train(obs_1, act_1, obs_2, act_2, np.full(10, np.nan, np.float32))
