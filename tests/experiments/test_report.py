@@ -361,6 +361,27 @@ def test_method_names_are_derived_from_the_config():
     assert [format_feedback(n) for n in (50, 500, 2500, 10_000)] == ["50", "500", "2.5k", "10k"]
 
 
+def test_reward_trainer_combinations_are_named_as_the_paper_names_them():
+    assert method_name(pebble(reward_trainer="surf").to_dict()) == "SURF"
+    assert method_name(pebble(reward_trainer="mrn").to_dict()) == "MRN"
+    assert method_name(pebble(reward_trainer="surf", bonus="rune").to_dict()) == "SURF + RUNE"
+    assert method_name(pebble(aux="reed-contrastive", reward_trainer="surf").to_dict()) == "REED (contrastive) + SURF"
+    combined = pebble(aux="reed-contrastive", reward_trainer="surf", bonus="rune").to_dict()
+    assert method_name(combined) == "REED (contrastive) + SURF + RUNE"
+    assert method_name(pebble(aux="reed-distillation", reward_trainer="mrn").to_dict()) == "REED (distillation) + MRN"
+    assert method_name(pebble(reward_trainer="surf", **{"reward.network": "saf"}).to_dict()) == "SURF + SAF"
+    pixels = pebble(aux="reed-contrastive", reward_trainer="surf").to_dict()
+    pixels["reward"]["obs"] = "pixels"
+    assert method_name(pixels) == "REED (contrastive) + SURF [pixels]"
+    assert method_name(prefppo(aux="reed-contrastive", reward_trainer="surf", bonus="rune").to_dict()) == (
+        "PrefPPO + contrastive REED + SURF + RUNE"
+    )
+    old = pebble().to_dict()
+    del old["reward_trainer"]  # a config from before SURF and MRN
+    assert method_name(old) == "PEBBLE"
+    assert method_name(pebble(reward_trainer="bt").to_dict()) == "PEBBLE"
+
+
 def test_cli_report(runs_dir, tmp_path):
     out = tmp_path / "out"
     result = run_cli("report", str(runs_dir), "--out", str(out), timeout=120)

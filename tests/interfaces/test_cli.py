@@ -46,6 +46,18 @@ def read_csv(path):
          "needs a complete episode"),
         (["train", "walker-walk", "--steps", "20000"], "pebble.feedback=500 cannot be spent"),
         (["train", "button-press", "--steps", "100000"], "pebble.feedback=10000 cannot be spent"),
+        (["train", "walker-walk", "--reward-trainer", "sgd"], "unknown reward_trainer 'sgd'; valid choices: bt, surf, mrn"),
+        (["train", "walker-walk", "--reward-trainer", "surf", "--algo", "sac"], "--reward-trainer surf needs --algo pebble"),
+        (["train", "walker-walk", "--reward-trainer", "mrn", "--algo", "prefppo"], "--reward-trainer mrn needs --algo pebble"),
+        (["train", "walker-walk", "--reward-trainer", "mrn", "--reward-obs", "pixels"],
+         "--reward-trainer mrn cannot take --reward-obs pixels"),
+        (["train", "walker-walk", "--reward-trainer", "surf", "--set", "surf.tau=1.5"], "surf.tau"),
+        (["train", "walker-walk", "--reward-trainer", "surf", "--set", "surf.mu=0"], "surf.mu"),
+        (["train", "walker-walk", "--reward-trainer", "surf", "--set", "surf.crop_range=11"], "surf.crop_range"),
+        (["train", "walker-walk", "--reward-trainer", "surf", "--set", "pebble.segment_length=5"], "pebble.segment_length"),
+        (["train", "walker-walk", "--reward-trainer", "surf", "--set", "surf.labelled_batch=1.5"], "surf.labelled_batch"),
+        (["train", "walker-walk", "--reward-trainer", "mrn", "--set", "mrn.num_meta_steps=0"], "mrn.num_meta_steps"),
+        (["train", "walker-walk", "--reward-trainer", "mrn", "--set", "mrn.outer_weight=-1"], "mrn.outer_weight"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle):
@@ -231,3 +243,53 @@ def test_end_to_end_pixel_reward_runs(tmp_path, task, aux):
     # the checkpoint holds the frame store (one frame per step + one per episode end)
     checkpoint = run / "checkpoints" / (run / "checkpoints" / "LATEST").read_text().strip()
     assert (checkpoint / "buffer" / "frames" / "frames.00000.npy").is_file()
+
+
+# The reward trainers compose with REED (--aux) and RUNE (--bonus), on PEBBLE, PrefPPO and pixels.
+@pytest.mark.parametrize(
+    "task,algo,aux,trainer,bonus",
+    [
+        ("walker-walk", "pebble", "reed-contrastive", "surf", "rune"),  # REED (contrastive) + SURF + RUNE
+        ("walker-walk", "pebble", "reed-distillation", "mrn", "rune"),  # REED + MRN (+ RUNE)
+        ("toy/point-reach", "prefppo", "none", "surf", "rune"),  # SURF + RUNE on PrefPPO
+    ],
+)
+def test_end_to_end_reward_trainer_combinations(tmp_path, task, algo, aux, trainer, bonus, tiny_args):
+    out = tmp_path / "runs"
+    extra = ["--set", "reed.epochs=1", "--set", "reed.batch_size=64", "--set", "surf.reward_update=10",
+             "--set", "mrn.num_meta_steps=50"]
+    if algo == "prefppo":  # the toy PrefPPO preset: sessions every 2000 steps of 8 envs
+        args = ["--steps", "4400", "--set", "pebble.feedback=20", "--set", "pebble.queries_per_session=10",
+                "--set", "eval_episodes=1", "--set", "threads=1"]
+    else:  # sessions at 400 and 600
+        args = ["--steps", "700", *tiny_args, "--set", "pebble.feedback=20"]
+    result = run_cli("train", task, "--algo", algo, "--aux", aux, "--reward-trainer", trainer, "--bonus", bonus,
+                     "--out", str(out), "--name", "run", "--no-progress", *args, *extra)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = out / "run"
+    sessions = read_csv(run / "sessions.csv")
+    assert len(sessions) == 2
+    config = json.loads((run / "config.json").read_text())["config"]
+    assert (config["aux"], config["reward_trainer"], config["bonus"]) == (aux, trainer, bonus)
+    if trainer == "surf":
+        assert [float(r["surf/unlabelled_pairs"]) for r in sessions] == [100.0, 200.0]
+        assert PreferenceDataset.open(run / "preferences.log").segment_length == config["pebble"]["segment_length"] + 10
+    if aux != "none":
+        assert np.isfinite(float(sessions[-1]["reed/holdout_loss"]))
+    if bonus == "rune" and algo == "pebble":
+        assert float(sessions[-1]["rune/bonus_mean"]) > 0
+
+
+def test_end_to_end_surf_with_a_pixel_reward_model(tmp_path):
+    """SURF's crops are over time, so frames work as states do."""
+    out = tmp_path / "runs"
+    result = run_cli("train", "walker-walk", "--algo", "pebble", "--aux", "reed-contrastive", "--reward-obs", "pixels",
+                     "--reward-trainer", "surf", "--set", "surf.reward_update=10", "--set", "surf.window=2",
+                     "--set", "surf.crop_range=2", "--set", "surf.inv_label_ratio=2",
+                     "--out", str(out), "--name", "run", "--no-progress", *PIXEL_TINY)
+    assert result.returncode == 0, result.stderr[-3000:]
+    sessions = read_csv(out / "run" / "sessions.csv")
+    assert len(sessions) == 1 and float(sessions[0]["surf/unlabelled_pairs"]) == 20
+    dataset = PreferenceDataset.open(out / "run" / "preferences.log")
+    frames_1, *_ = dataset.training_arrays(frames=True)
+    assert frames_1.shape == (10, 14, 3, 50, 50)  # l + 2w frames per stored segment

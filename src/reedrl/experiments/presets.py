@@ -129,6 +129,28 @@ REED_PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
+# SURF and MRN, the paper's other baselines ("their own papers' hyper-parameters unchanged",
+# [tex] L141; BASELINES.md sections 1 and 2, "[SURF]"/"[MRN]" = their public code). Applied to
+# every run, read only with reward_trainer=surf|mrn; every other SURF value is SURFConfig's default
+# (mu 4, tau 0.99, lambda_u 1, w 5, c 5, inv_label_ratio 10, labelled batch 128).
+BASELINE_PRESETS: dict[str, dict[str, Any]] = {
+    "dmc": {
+        "surf.reward_update": 1000,  # [SURF] README walker run: reward_update 1000 (code default 200)
+        "mrn.num_meta_steps": 1000,  # MRN paper (2°) and [MRN] README: 1000 walker (the DMC default here)
+    },
+    "metaworld": {
+        "surf.reward_update": 20,  # [SURF] README hammer run: reward_update 20
+        "mrn.num_meta_steps": 5000,  # MRN (2°): 5000 hammer, button press, drawer open, window open; config default
+    },
+    # ours (fast tests): measured on the toy task, not from a paper
+    "toy": {"surf.reward_update": 30, "mrn.num_meta_steps": 500},
+    "dmc/cheetah-run": {"surf.tau": 0.999, "mrn.num_meta_steps": 5000},  # SURF (2°): tau 0.999 cheetah; MRN (2°): 5000
+    "dmc/quadruped-walk": {"mrn.num_meta_steps": 3000},  # MRN (2°): 3000 quadruped
+    "metaworld/sweep-into-v3": {"surf.tau": 0.999, "mrn.num_meta_steps": 10_000},  # SURF (2°) 0.999; MRN (2°) 10000
+    "metaworld/window-open-v3": {"surf.tau": 0.999},  # SURF (2°): tau 0.999 window open
+    "metaworld/door-open-v3": {"mrn.num_meta_steps": 10_000},  # MRN (2°) and [MRN] README: 10000 door open
+}
+
 # Image-observation REED rows (Paper T5 "Image-space Observations"; Paper T6: comparison units
 # 128 for images, embedding sizes as for states). Walker, cheetah and quadruped share one row.
 _REED_IMAGE = {"reed.lr": 1e-4, "reed.epochs": 5, "reed.batch_size": 256, "reed.optimizer": "adam", "reed.comparison_units": 128}
@@ -260,6 +282,8 @@ def resolve_config(
         **TASK_PRESETS.get(name, {}),
         **REED_PRESETS[suite],
         **REED_PRESETS.get(name, {}),
+        **BASELINE_PRESETS[suite],
+        **BASELINE_PRESETS.get(name, {}),
         **(IMAGE_REED_PRESETS.get(suite, {}) if pixels else {}),
         **(IMAGE_REED_PRESETS.get(name, {}) if pixels else {}),
         **(IMAGE_AUG_PRESET if pixels and aux.startswith("image-aug-") else {}),

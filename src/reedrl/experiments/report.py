@@ -75,7 +75,9 @@ PREFPPO_METHOD_ORDER = (
 """Column order of the derived PrefPPO method names (the paper's PrefPPO tables: base, + Distill, + Contrast)."""
 METHOD_ORDER = (
     "PEBBLE", "PEBBLE+SAF", "REED (distillation)", "REED (contrastive)",
-    "Image aug. (distillation)", "Image aug. (contrastive)", "PEBBLE+RUNE", *PREFPPO_METHOD_ORDER,
+    "Image aug. (distillation)", "Image aug. (contrastive)", "PEBBLE+RUNE", "SURF", "MRN", "SURF + RUNE",
+    "REED (distillation) + SURF", "REED (contrastive) + SURF", "REED (contrastive) + SURF + RUNE",
+    "REED (distillation) + MRN", "REED (contrastive) + MRN", *PREFPPO_METHOD_ORDER,
 )
 """Column order of the derived method names (the paper's: base, +SAF, +Distill, +Contrast),
 PEBBLE's then PrefPPO's; other names (labels) follow, alphabetically."""
@@ -86,6 +88,8 @@ _DERIVED_AUX = {
     "image-aug-distillation": "Image aug. (distillation)",
     "image-aug-contrastive": "Image aug. (contrastive)",
 }
+_TRAINER_NAMES = {"surf": "SURF", "mrn": "MRN"}
+"""``reward_trainer`` -> its name in reports (the paper's Table 1 columns); ``bt`` adds nothing."""
 _PREFPPO_AUX = {
     "reed-distillation": "distillation REED",
     "reed-contrastive": "contrastive REED",
@@ -184,7 +188,9 @@ def method_name(config: dict[str, Any], source_config: dict[str, Any] | None = N
     run's config is ``source_config``); ``pebble`` -> "PEBBLE", "PEBBLE+SAF" (``reward.network``
     saf without aux), "REED (distillation|contrastive)", "Image aug. (distillation|contrastive)";
     the RUNE bonus (``bonus=rune``) appends "+RUNE", a reward model on pixels (``reward.obs``)
-    " [pixels]". ``ppo`` -> "PPO"; ``prefppo`` -> "PrefPPO", "PrefPPO + SAF", "PrefPPO +
+    " [pixels]". A reward trainer other than PEBBLE's (``reward_trainer`` surf/mrn) names the
+    run "SURF"/"MRN" (``+ SAF`` for the SAF net), or follows REED after " + ", and then RUNE
+    follows after " + " too: "SURF + RUNE", "REED (contrastive) + SURF + RUNE". ``ppo`` -> "PPO"; ``prefppo`` -> "PrefPPO", "PrefPPO + SAF", "PrefPPO +
     distillation REED", "PrefPPO + contrastive REED" (the paper's PrefPPO tables), the RUNE
     bonus appending " + RUNE" ("PrefPPO + RUNE").
     """
@@ -203,6 +209,17 @@ def method_name(config: dict[str, Any], source_config: dict[str, Any] | None = N
     aux = config.get("aux", "none")
     if algo == "prefppo":
         return _prefppo_method_name(config, reward, aux)
+    trainer = _TRAINER_NAMES.get(config.get("reward_trainer", "bt"))  # configs older than SURF/MRN have none
+    if trainer is not None:
+        parts = [_DERIVED_AUX.get(aux, f"PEBBLE+{aux}") if aux != "none" else trainer]
+        if aux != "none":
+            parts.append(trainer)
+        elif reward.get("network", "base") == "saf":
+            parts.append("SAF")
+        if config.get("bonus", "none") == "rune":
+            parts.append("RUNE")
+        name = " + ".join(parts)
+        return name + PIXELS_SUFFIX if reward.get("obs") == "pixels" else name
     if aux in _DERIVED_AUX:
         name = _DERIVED_AUX[aux]
     elif aux == "none":
@@ -226,6 +243,8 @@ def _prefppo_method_name(config: dict[str, Any], reward: dict[str, Any], aux: st
             parts.append("SAF")
     else:
         parts.append(str(aux))
+    if config.get("reward_trainer", "bt") in _TRAINER_NAMES:
+        parts.append(_TRAINER_NAMES[config["reward_trainer"]])
     if config.get("bonus", "none") == "rune":
         parts.append("RUNE")
     name = " + ".join(parts)

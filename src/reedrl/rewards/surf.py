@@ -103,8 +103,8 @@ class SURFConfig:
         _check_int("segment_length", segment_length, minimum=1)
         if segment_length - self.crop_range < 1:
             raise ConfigError(
-                f"surf.crop_range ({self.crop_range}) must be < segment_length ({segment_length}): "
-                "the shortest crop needs at least one step"
+                f"surf.crop_range ({self.crop_range}) must be < the labelled segment length "
+                f"(pebble.segment_length = {segment_length}): the shortest crop needs at least one step"
             )
         return segment_length + 2 * self.window
 
