@@ -189,9 +189,9 @@ def main() -> None:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "throughput.json"))
     parser.add_argument("--only", nargs="+", metavar="NAME", help="measure only these figures (section names: "
-                        "sac, unsup, relabel, select, reward_pass, reed, reed_image, checkpoint, end_to_end); merge into --out")
+                        "sac, unsup, relabel, select, reward_pass, reed, reed_image, checkpoint, baselines, end_to_end); merge into --out")
     args = parser.parse_args()
-    sections = ("sac", "unsup", "relabel", "select", "reward_pass", "reed", "reed_image", "checkpoint", "end_to_end")
+    sections = ("sac", "unsup", "relabel", "select", "reward_pass", "reed", "reed_image", "checkpoint", "baselines", "end_to_end")
     if args.only and not set(args.only) <= set(sections):
         parser.error(f"--only: unknown section(s) {sorted(set(args.only) - set(sections))}; valid: {', '.join(sections)}")
 
@@ -316,6 +316,8 @@ def main() -> None:
         reed_image_figures(record, reward_config, device, rng, min_time)
     if section("checkpoint"):
         checkpoint_figures(record, rng)
+    if section("baselines"):
+        baseline_figures(record, figures, reward_config, device, rng, min_time)
     if section("end_to_end"):
         # Whole-loop env steps/s per phase at the cpu-mini and paper walker settings (end_to_end.py)
         import end_to_end
@@ -411,6 +413,72 @@ def reed_image_figures(record: Callable[..., None], reward_config: RewardModelCo
     seconds = seconds_per_call(lambda: buffer.relabel(model.predict, frames=True), device, min_time, rounds=1)
     record("relabel_10k_frames_saf", seconds, 10_000 * (encoder + trunk + 2 * 256 * pixel_config.ensemble_size),
            transitions=10_000, frames=list(frame), note="pixel SAF reward over the buffer's uint8 frames")
+
+
+def baseline_figures(record: Callable[..., None], figures: dict[str, dict], reward_config: RewardModelConfig,
+                     device: torch.device, rng: np.random.Generator, min_time: float) -> None:
+    """surf_iteration_walker and mrn_bilevel_walker at the paper's walker sizes (issue 12), each
+    with its share of a whole paper run (500k steps, feedback 500 in 10 sessions of M = 50, K =
+    20k), against that run's 500k SAC updates (2 x 1024, batch 512: Paper T3/T6).
+
+    SURF: one iteration = 128 labelled + 512 unlabelled pairs of 60 steps (l 50 + 2 w), 3 members
+    of 3 x 256; the run takes sum_k ceil(1000 * 50 k / 128) = 21,489 iterations ([SURF] README
+    walker reward_update 1000), each costed at the full-pool size (an upper bound: the first
+    sessions' batches are smaller). MRN: one bilevel update (the outer loss through a
+    differentiable SGD step of the critic, P = 50) plus the relabel of the buffer that follows it;
+    the run takes one every 1000 steps from 11k while feedback remains (180, the last session at
+    190k), the relabel costed at the mean buffer size then (100k)."""
+    from reedrl.algorithms.config import PebbleConfig
+    from reedrl.algorithms.mrn import BilevelUpdate, MRNConfig
+    from reedrl.data.preferences import PreferenceDataset
+    from reedrl.data.segments import Segments
+    from reedrl.rewards.surf import SURFConfig
+    from reedrl.rewards.trainers import SURFRewardTrainer
+
+    generator = torch.Generator(device=device)
+    generator.manual_seed(0)
+    sac = replace(SACConfig(), hidden_units=1024, hidden_layers=2, batch_size=512)
+    agent = SACAgent(OBS_DIM, ACT_DIM, sac, device=device, generator=generator)
+    batch = random_batch(512, device, rng)
+    sac_seconds = seconds_per_call(lambda: agent.update(batch, 0, return_metrics=False), device, min_time)
+    run_sac_seconds = 500_000 * sac_seconds
+
+    ensemble = RewardEnsemble(OBS_DIM, ACT_DIM, reward_config, device=device, generator=generator)
+    surf = SURFConfig(reward_update=1000)
+    stored = surf.stored_length(SEGMENT)
+    trainer = SURFRewardTrainer(ensemble, reward_config, surf, SEGMENT, np.random.default_rng(0))
+
+    def pairs(count: int) -> tuple[torch.Tensor, torch.Tensor]:
+        obs = rng.standard_normal((2 * count, stored, OBS_DIM), dtype=np.float32)
+        act = rng.uniform(-1, 1, (2 * count, stored, ACT_DIM)).astype(np.float32)
+        return trainer._device_pairs(obs[:count], act[:count], obs[count:], act[count:])
+
+    labelled, pool = pairs(500), pairs(5000)  # the last session: 500 labelled, 10 x 500 unlabelled
+    targets = torch.as_tensor(rng.integers(0, 2, 500).astype(np.float32), device=device)
+    seconds = seconds_per_call(lambda: trainer.iteration(labelled, targets, pool), device, min_time)
+    rows = 3 * 2 * (128 + 512) * stored
+    iterations = sum(surf.num_iterations(50 * k) for k in range(1, 11))
+    record("surf_iteration_walker", seconds, rows * reward_flops_per_transition(reward_config, forward_only=False),
+           labelled_batch=128, unlabelled_batch=512, stored_steps=stored, run_iterations=iterations,
+           run_seconds=iterations * seconds, share_of_run_pct=100.0 * iterations * seconds / (iterations * seconds + run_sac_seconds),
+           sac_update_seconds=sac_seconds)
+
+    preferences = PreferenceDataset.in_memory(OBS_DIM, ACT_DIM, SEGMENT)
+    segments = Segments(rng.standard_normal((100, SEGMENT, OBS_DIM), dtype=np.float32),
+                        rng.uniform(-1, 1, (100, SEGMENT, ACT_DIM)).astype(np.float32),
+                        np.zeros((100, SEGMENT), np.float32), np.zeros(100, np.int64))
+    preferences.append(SegmentPairs(segments.subset(np.arange(50)), segments.subset(np.arange(50, 100))),
+                       rng.integers(0, 2, 50).astype(np.float32), 0, 0, "oracle")
+    bt = PreferenceRewardTrainer(ensemble, reward_config, rng=np.random.default_rng(0))
+    bilevel = BilevelUpdate(MRNConfig(num_meta_steps=1000), PebbleConfig(), sac, ensemble, bt, preferences)
+    seconds = seconds_per_call(lambda: bilevel.update(agent, batch), device, min_time)
+    buffer = filled_buffer(100_000, rng)
+    relabel = seconds_per_call(lambda: buffer.relabel(ensemble.predict), device, min_time, rounds=1)
+    meta_steps = len(range(11_000, 190_001, 1000))
+    total = meta_steps * (seconds + relabel)
+    record("mrn_bilevel_walker", seconds, 0.0, batch=512, outer_pairs=50, cost_vs_sac_update=seconds / sac_seconds,
+           relabel_100k_seconds=relabel, run_meta_steps=meta_steps, run_seconds=total,
+           share_of_run_pct=100.0 * total / (total + run_sac_seconds), sac_update_seconds=sac_seconds)
 
 
 def checkpoint_figures(record: Callable[..., None], rng: np.random.Generator) -> None:

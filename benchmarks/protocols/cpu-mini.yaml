@@ -27,6 +27,13 @@ methods:
   reed-distillation: {algo: pebble, aux: reed-distillation}
   reed-contrastive: {algo: pebble, aux: reed-contrastive}
   pebble-rune: {algo: pebble, overrides: {bonus: rune}}    # the RUNE baseline (SPEC.md defaults: beta0 0.05, rho 1e-5)
+  # SURF and MRN (issue 12) at their presets (BASELINES.md sections 1, 2), but for MRN's meta-step
+  # interval, scaled with K: paper walker 1000 steps at K = 20k, here 200 at K = 4k (20 per session gap).
+  # SURF's reward updates (ceil(1000 N / 128) iterations of 50 + 4 x 128 pairs of 60 steps) take
+  # about an hour of a 2-core CPU per run.
+  surf: {algo: pebble, overrides: {reward_trainer: surf}}
+  mrn: {algo: pebble, overrides: {reward_trainer: mrn, mrn.num_meta_steps: 200}}
+  reed-contrastive-surf-rune: {algo: pebble, aux: reed-contrastive, overrides: {reward_trainer: surf, bonus: rune}}
   # PrefPPO at the paper's length: PPO costs far less per step than SAC (estimate in the README,
   # PrefPPO section). Its own schedule: Paper T3 PPO column, K = 20k (T4; effectively 32k, whole
   # rollouts of 32 envs x 500 steps); REED with the base's cpu-mini SPR settings.
@@ -39,6 +46,11 @@ grid:                           # seed first: runs go seed by seed, so a partial
     task: [walker-walk]
     method: [sac, pebble, reed-distillation, reed-contrastive, pebble-rune]
     feedback: [50]              # M = 5 per session (T4); 200 (M = 20) if the budget allows
+    teacher: [oracle]
+  - seed: [0, 1, 2, 3, 4]       # SURF, MRN and REED (contrastive) + SURF + RUNE (issue 12): not run yet
+    task: [walker-walk]
+    method: [surf, mrn, reed-contrastive-surf-rune]
+    feedback: [50]
     teacher: [oracle]
   - seed: [0, 1, 2, 3, 4]       # PrefPPO (issue 11): not run yet
     task: [walker-walk]

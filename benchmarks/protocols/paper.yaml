@@ -7,8 +7,10 @@
 #   reedrl sweep benchmarks/protocols/paper.yaml --backend ray --address auto
 #   reedrl report runs/paper
 #
-# RUNE is Table 1's RUNE column (SPEC.md defaults); SURF and MRN (its other columns) are not
-# implemented yet.
+# RUNE, SURF and MRN are Table 1's baseline columns: RUNE with SPEC.md's defaults, SURF and MRN
+# with their own code's published settings (BASELINES.md sections 1 and 2; the presets cite each:
+# SURF mu 4, tau 0.99 / 0.999 cheetah and sweep-into, reward_update 1000 DMC / 20 MetaWorld; MRN
+# num_meta_steps 1000 walker, 3000 quadruped, 5000 cheetah and button-press, 10000 sweep-into).
 name: paper
 out: runs/paper
 profile: paper
@@ -18,13 +20,15 @@ methods:
   reed-distillation: {algo: pebble, aux: reed-distillation}
   reed-contrastive: {algo: pebble, aux: reed-contrastive}
   rune: {algo: pebble, overrides: {bonus: rune}}            # Table 1 baseline (PEBBLE + RUNE)
+  surf: {algo: pebble, overrides: {reward_trainer: surf}}   # Table 1 baseline (SURF)
+  mrn: {algo: pebble, overrides: {reward_trainer: mrn}}     # Table 1 baseline (MRN)
   ppo: {algo: ppo}                                          # ground-truth reference of the PrefPPO rows
   prefppo: {algo: prefppo}
   prefppo-distillation: {algo: prefppo, aux: reed-distillation}
   prefppo-contrastive: {algo: prefppo, aux: reed-contrastive}
 grid:
   - task: [walker-walk, quadruped-walk, cheetah-run]        # Table 1, DMC rows
-    method: [sac, pebble, reed-distillation, reed-contrastive, rune]
+    method: [sac, pebble, reed-distillation, reed-contrastive, rune, surf, mrn]
     feedback: [500, 50]
     teacher: [oracle]
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
@@ -35,7 +39,7 @@ grid:
   # (pebble.feedback_requested keeps the paper's), and reports group and label it by the
   # feedback it used.
   - task: [button-press, sweep-into]
-    method: [sac, pebble, reed-distillation, reed-contrastive, rune]
+    method: [sac, pebble, reed-distillation, reed-contrastive, rune, surf, mrn]
     feedback: [10000, 2500]                                 # spent: 4900/1176 (button-press), 9900/2376 (sweep-into)
     teacher: [oracle]
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]

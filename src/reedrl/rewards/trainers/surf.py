@@ -101,30 +101,10 @@ class SURFRewardTrainer:
         members = ensemble.num_members
 
         ensemble.train()
-        sup_sum, unsup_sum, kept_sum = 0.0, 0.0, 0.0
+        sums = torch.zeros(3, device=device)  # supervised loss, unlabelled loss, kept share
         for _ in range(iterations):
-            index = self._next_indices("labelled", num_pairs, min(surf.labelled_batch, num_pairs))  # (E, b)
-            parts = [self._cropped_logits(labelled, index)]
-            if pool is not None:
-                u_index = self._next_indices("unlabelled", num_unlabelled, min(surf.labelled_batch * surf.mu, num_unlabelled))
-                parts.append(self._cropped_logits(pool, u_index))
-            logits, _ = parts[0]
-            sup_target = targets[torch.from_numpy(index).to(device)]  # (E, b)
-            keep_all = torch.ones_like(sup_target, dtype=torch.bool)
-            # The supervised CE against [y, 1 - y] (0.5 = equal) is the masked loss with every pair kept.
-            sup = unlabelled_loss(logits, sup_target, keep_all, 1.0)
-            loss = sup
-            if pool is not None:
-                u_logits, (u_r1, u_r2) = parts[1]
-                pseudo, keep = pseudo_labels(u_r1, u_r2, surf.window, surf.tau)
-                unsup = unlabelled_loss(u_logits, pseudo, keep, surf.lambda_u)
-                loss = loss + unsup
-                unsup_sum += float(unsup.detach()) / members
-                kept_sum += float(keep.float().mean())
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.optimizer.step()
-            sup_sum += float(sup.detach()) / members
+            sums += self.iteration(labelled, targets, pool)
+        sup_sum, unsup_sum, kept_sum = (sums / members * torch.tensor([1.0, 1.0, members], device=device)).tolist()
         accuracy = self._centre_accuracy(labelled, targets)
         steps = max(iterations, 1)
         return {
@@ -137,6 +117,36 @@ class SURFRewardTrainer:
             "surf/unlabelled_loss": unsup_sum / steps if pool is not None and iterations else float("nan"),
             "surf/pseudo_kept": kept_sum / steps if pool is not None and iterations else float("nan"),
         }
+
+    def iteration(
+        self,
+        labelled: tuple[torch.Tensor, torch.Tensor],
+        targets: torch.Tensor,
+        pool: tuple[torch.Tensor, torch.Tensor] | None,
+    ) -> torch.Tensor:
+        """One Adam step (steps 1-6 of BASELINES.md section 1, "Reward training") on device
+        pairs as :meth:`_device_pairs` stacks them; returns the detached ``[supervised loss,
+        unlabelled loss, kept share]`` (losses summed over members), no host sync."""
+        surf = self.surf
+        num_pairs = targets.shape[0]
+        index = self._next_indices("labelled", num_pairs, min(surf.labelled_batch, num_pairs))  # (E, b)
+        logits, _ = self._cropped_logits(labelled, index)
+        sup_target = targets[torch.from_numpy(index).to(targets.device)]  # (E, b)
+        # The supervised CE against [y, 1 - y] (0.5 = equal) is the masked loss with every pair kept.
+        sup = unlabelled_loss(logits, sup_target, torch.ones_like(sup_target, dtype=torch.bool), 1.0)
+        loss, unsup, kept = sup, torch.zeros((), device=targets.device), torch.zeros((), device=targets.device)
+        if pool is not None:
+            size = pool[0].shape[1]
+            u_logits, (u_r1, u_r2) = self._cropped_logits(pool, self._next_indices("unlabelled", size, min(surf.labelled_batch * surf.mu, size)))
+            # Member e's own pseudo-labels from its per-step rewards on the un-augmented centre.
+            pseudo, keep = pseudo_labels(u_r1, u_r2, surf.window, surf.tau)
+            unsup = unlabelled_loss(u_logits, pseudo, keep, surf.lambda_u)
+            loss = loss + unsup
+            kept = keep.float().mean()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return torch.stack([sup.detach(), unsup.detach(), kept])
 
     # ------------------------------------------------------------------ pieces
     def _device_pairs(self, obs_1: np.ndarray, act_1: np.ndarray, obs_2: np.ndarray, act_2: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
