@@ -24,6 +24,7 @@ import torch
 
 from reedrl.data.unlabelled import UnlabelledPool
 from reedrl.errors import ConfigError
+from reedrl.nn import optim
 from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.losses import preference_accuracy_counts
 from reedrl.rewards.surf import SURFConfig, pseudo_labels, temporal_crop_masks, unlabelled_loss
@@ -54,7 +55,7 @@ class SURFRewardTrainer:
         self.segment_length = segment_length
         self.stored_length = surf.stored_length(segment_length)
         # SURF: one Adam over all members at the reward lr (3e-4), as B-Pref's trainer.
-        self.optimizer = torch.optim.Adam(ensemble.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay)
+        self.optimizer = optim.adam(ensemble.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay)
         self.pool = UnlabelledPool(surf.unlabelled_capacity, self.stored_length, recent_episodes)
         # Per-member permutations and cursors persist across iterations (and sessions, as the
         # reference's ``self.*_idx`` state), so each member walks its whole shuffled set.
