@@ -62,7 +62,9 @@ class LoopHook:
 
 
 class RewardTrainer(Protocol):
-    """Trains the reward model on the labelled preferences (B-Pref BT trainer, SURF, MRN...)."""
+    """Trains the reward model on the labelled preferences; implementations by name in
+    :mod:`reedrl.rewards.trainers` (``bt``; ``surf``, whose ``train`` also takes the session's
+    ``unlabelled=`` pool segments; ``mrn``, Bradley-Terry plus the loop's bilevel step)."""
 
     def train(
         self,
