@@ -56,6 +56,7 @@ def read_csv(path):
         (["train", "walker-walk", "--reward-trainer", "surf", "--set", "surf.crop_range=11"], "surf.crop_range"),
         (["train", "walker-walk", "--reward-trainer", "surf", "--set", "pebble.segment_length=5"], "pebble.segment_length"),
         (["train", "walker-walk", "--reward-trainer", "surf", "--set", "surf.labelled_batch=1.5"], "surf.labelled_batch"),
+        (["train", "walker-walk", "--reward-trainer", "surf", "--set", "surf.window=480"], "surf.window"),
         (["train", "walker-walk", "--reward-trainer", "mrn", "--set", "mrn.num_meta_steps=0"], "mrn.num_meta_steps"),
         (["train", "walker-walk", "--reward-trainer", "mrn", "--set", "mrn.outer_weight=-1"], "mrn.outer_weight"),
     ],

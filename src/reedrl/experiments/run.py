@@ -397,6 +397,11 @@ def check_components(config: RunConfig) -> None:
                 f"pebble.num_seed_steps + pebble.num_unsup_steps = {pebble.first_session_step}: the first feedback "
                 f"session needs a complete episode ({episode_length} steps on {config.task}) before it"
             )
+        if config.stored_segment_length > episode_length:
+            raise ConfigError(
+                f"pebble.segment_length + 2 * surf.window = {config.stored_segment_length}: SURF's stored segments must fit "
+                f"in an episode ({episode_length} steps on {config.task})"
+            )
         first, _ = feedback_schedule(config)
         if config.algo == "prefppo" and first // config.prefppo.num_envs < episode_length:
             raise ConfigError(
