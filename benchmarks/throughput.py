@@ -97,6 +97,23 @@ def seconds_per_call(fn: Callable[[], object], device: torch.device, min_time: f
 MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"})
 
 
+def interleaved_best_seconds(fns: list[Callable[[], object]], device: torch.device, rounds: int = 5) -> list[float]:
+    """Seconds per call of each of ``fns``, called in turn for ``rounds`` rounds after one warm-up
+    call each: the best (least loaded) time of each. Interleaving keeps a ratio of two figures
+    honest on a shared machine whose load drifts between sections."""
+    for fn in fns:
+        fn()
+    sync(device)
+    best = [float("inf")] * len(fns)
+    for _ in range(rounds):
+        for i, fn in enumerate(fns):
+            start = time.perf_counter()
+            fn()
+            sync(device)
+            best[i] = min(best[i], time.perf_counter() - start)
+    return best
+
+
 def matmul_seconds_per_call(fn: Callable[[], object], device: torch.device, calls: int = 3) -> float:
     """Seconds per call spent inside the matmul kernels of ``fn`` (profiler self time), so a
     figure can say how close its matmuls alone come to the peak and what the rest costs."""
@@ -440,8 +457,6 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     sac = replace(SACConfig(), hidden_units=1024, hidden_layers=2, batch_size=512)
     agent = SACAgent(OBS_DIM, ACT_DIM, sac, device=device, generator=generator)
     batch = random_batch(512, device, rng)
-    sac_seconds = seconds_per_call(lambda: agent.update(batch, 0, return_metrics=False), device, min_time)
-    run_sac_seconds = 500_000 * sac_seconds
 
     ensemble = RewardEnsemble(OBS_DIM, ACT_DIM, reward_config, device=device, generator=generator)
     surf = SURFConfig(reward_update=1000)
@@ -455,14 +470,6 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
 
     labelled, pool = pairs(500), pairs(5000)  # the last session: 500 labelled, 10 x 500 unlabelled
     targets = torch.as_tensor(rng.integers(0, 2, 500).astype(np.float32), device=device)
-    seconds = seconds_per_call(lambda: trainer.iteration(labelled, targets, pool), device, min_time)
-    rows = 3 * 2 * (128 + 512) * stored
-    iterations = sum(surf.num_iterations(50 * k) for k in range(1, 11))
-    record("surf_iteration_walker", seconds, rows * reward_flops_per_transition(reward_config, forward_only=False),
-           labelled_batch=128, unlabelled_batch=512, stored_steps=stored, run_iterations=iterations,
-           run_seconds=iterations * seconds, share_of_run_pct=100.0 * iterations * seconds / (iterations * seconds + run_sac_seconds),
-           sac_update_seconds=sac_seconds)
-
     preferences = PreferenceDataset.in_memory(OBS_DIM, ACT_DIM, SEGMENT)
     segments = Segments(rng.standard_normal((100, SEGMENT, OBS_DIM), dtype=np.float32),
                         rng.uniform(-1, 1, (100, SEGMENT, ACT_DIM)).astype(np.float32),
@@ -471,14 +478,24 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
                        rng.integers(0, 2, 50).astype(np.float32), 0, 0, "oracle")
     bt = PreferenceRewardTrainer(ensemble, reward_config, rng=np.random.default_rng(0))
     bilevel = BilevelUpdate(MRNConfig(num_meta_steps=1000), PebbleConfig(), sac, ensemble, bt, preferences)
-    seconds = seconds_per_call(lambda: bilevel.update(agent, batch), device, min_time)
     buffer = filled_buffer(100_000, rng)
-    relabel = seconds_per_call(lambda: buffer.relabel(ensemble.predict), device, min_time, rounds=1)
+    sac_seconds, surf_seconds, bilevel_seconds, relabel = interleaved_best_seconds([
+        lambda: agent.update(batch, 0, return_metrics=False), lambda: trainer.iteration(labelled, targets, pool),
+        lambda: bilevel.update(agent, batch), lambda: buffer.relabel(ensemble.predict),
+    ], device, rounds=2 if min_time < 2 else 4)
+    run_sac_seconds = 500_000 * sac_seconds
+
+    rows = 2 * (128 + 512) * stored  # reward_flops_per_transition counts the 3 members
+    iterations = sum(surf.num_iterations(50 * k) for k in range(1, 11))
+    surf_total = iterations * surf_seconds
+    record("surf_iteration_walker", surf_seconds, rows * reward_flops_per_transition(reward_config, forward_only=False),
+           labelled_batch=128, unlabelled_batch=512, stored_steps=stored, run_iterations=iterations, run_seconds=surf_total,
+           share_of_run_pct=100.0 * surf_total / (surf_total + run_sac_seconds), sac_update_seconds=sac_seconds)
     meta_steps = len(range(11_000, 190_001, 1000))
-    total = meta_steps * (seconds + relabel)
-    record("mrn_bilevel_walker", seconds, 0.0, batch=512, outer_pairs=50, cost_vs_sac_update=seconds / sac_seconds,
-           relabel_100k_seconds=relabel, run_meta_steps=meta_steps, run_seconds=total,
-           share_of_run_pct=100.0 * total / (total + run_sac_seconds), sac_update_seconds=sac_seconds)
+    mrn_total = meta_steps * (bilevel_seconds + relabel)
+    record("mrn_bilevel_walker", bilevel_seconds, 0.0, batch=512, outer_pairs=50, cost_vs_sac_update=bilevel_seconds / sac_seconds,
+           relabel_100k_seconds=relabel, run_meta_steps=meta_steps, run_seconds=mrn_total,
+           share_of_run_pct=100.0 * mrn_total / (mrn_total + run_sac_seconds), sac_update_seconds=sac_seconds)
 
 
 def checkpoint_figures(record: Callable[..., None], rng: np.random.Generator) -> None:
