@@ -165,3 +165,19 @@ def test_an_exposed_host_gets_one_generated_token_kept_for_resumes(tmp_path: Pat
     assert (tmp_path / "human" / "token").stat().st_mode & 0o077 == 0  # owner only
     assert HumanTeacher(HumanConfig(), tmp_path / "local", "toy/point-reach", LENGTH, seed=0, log=print,
                         start_server=False).token is None  # loopback: no token
+
+
+def test_surf_stored_segments_show_only_their_labelled_centre(tmp_path: Path) -> None:
+    # SURF stores l + 2w steps and the teacher judges the centre l: so does the person.
+    window, stored = 1, LENGTH + 2
+    buffer = toy_buffer()
+    log = PreferenceDataset.in_memory(2, 2, stored)
+    rng = np.random.default_rng(3)
+    segments = buffer.sample_segments(2, stored, rng)
+    asked = SegmentPairs(segments.subset(np.arange(1)), segments.subset(np.arange(1, 2)))
+    human = teacher(tmp_path, "wait")
+    threading.Timer(0.3, answer_all, args=(human,)).start()
+    human.label_queries(asked, QueryContext(0, 0, buffer, log, window))
+    physics = human.store.arrays(1)["physics_1"]
+    assert physics.shape[0] == LENGTH
+    np.testing.assert_array_equal(physics, buffer.segment_sim_states(asked.first.start_indices + window, LENGTH)[0])

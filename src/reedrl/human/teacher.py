@@ -136,9 +136,11 @@ class HumanTeacher:
     # ------------------------------------------------------------------ the QueryTeacher protocol
     def label_queries(self, queries: SegmentPairs, context: QueryContext) -> tuple[SegmentPairs, np.ndarray]:
         self._ensure_server()  # started again if it died since the last session
-        length = queries.first.length
-        physics_1 = context.buffer.segment_sim_states(queries.first.start_indices, length)
-        physics_2 = context.buffer.segment_sim_states(queries.second.start_indices, length)
+        # SURF stores l + 2w steps and labels the centre l: the person judges that centre only.
+        window = context.window
+        length = queries.first.length - 2 * window
+        physics_1 = context.buffer.segment_sim_states(queries.first.start_indices + window, length)
+        physics_2 = context.buffer.segment_sim_states(queries.second.start_indices + window, length)
         posted = [
             PostedQuery(
                 context.session, index, context.step, queries.subset(np.array([index])), physics_1[index], physics_2[index],

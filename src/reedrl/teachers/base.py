@@ -55,6 +55,9 @@ class QueryContext:
     """The loop's buffer (the human teacher reads the segments' simulator states from it)."""
     preferences: PreferenceDataset
     """The durable log: what is in it is never returned again."""
+    window: int = 0
+    """Steps stored on each side of the part a teacher judges (SURF's l + 2w segments, whose
+    centre l is labelled): clips show only the centre."""
 
 
 @runtime_checkable
