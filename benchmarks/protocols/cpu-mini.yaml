@@ -34,13 +34,18 @@ methods:
   surf: {algo: pebble, overrides: {reward_trainer: surf}}
   mrn: {algo: pebble, overrides: {reward_trainer: mrn, mrn.num_meta_steps: 200}}
   reed-contrastive-surf-rune: {algo: pebble, aux: reed-contrastive, overrides: {reward_trainer: surf, bonus: rune}}
-  # PrefPPO at the paper's length: PPO costs far less per step than SAC (estimate in the README,
-  # PrefPPO section). Its own schedule: Paper T3 PPO column, K = 20k (T4; effectively 32k, whole
-  # rollouts of 32 envs x 500 steps); REED with the base's cpu-mini SPR settings.
-  ppo: {algo: ppo, overrides: {steps: 500000, eval_every: 20000}}
-  prefppo: {algo: prefppo, overrides: {steps: 500000, eval_every: 20000, pebble.session_every: 20000}}
+  # PrefPPO (issue 11) at the longest length that fits the issue's 120 min on 2 cores, not the
+  # paper's 500k. Estimate: the whole PPO loop ran at 327 env steps/s with 2 threads on the idle
+  # machine (benchmarks/results/ppo_loop.json, before the fused optimisers), so ~2 x 200 with two
+  # 1-thread runs side by side; 15 runs x 500k = 7.5M steps would take ~5.2 h, and 120 min hold
+  # ~2.9M steps: 192k per run (12 rollouts of 32 envs x 500 steps). K = 16k (paper T4 20k, which
+  # whole rollouts make 32k: only 6 sessions would fit, 30 of the 50 queries) so that the 10
+  # sessions of M = 5 fit (32k .. 176k). Paper T3 PPO column otherwise; REED with the base's
+  # cpu-mini SPR settings.
+  ppo: {algo: ppo, overrides: {steps: 192000, eval_every: 32000}}
+  prefppo: {algo: prefppo, overrides: {steps: 192000, eval_every: 32000, pebble.session_every: 16000}}
   prefppo-contrastive: {algo: prefppo, aux: reed-contrastive,
-                        overrides: {steps: 500000, eval_every: 20000, pebble.session_every: 20000}}
+                        overrides: {steps: 192000, eval_every: 32000, pebble.session_every: 16000}}
 grid:                           # seed first: runs go seed by seed, so a partial sweep has whole seeds
   - seed: [0, 1, 2, 3, 4]
     task: [walker-walk]

@@ -171,3 +171,17 @@ def test_image_aug_preset_is_the_papers_table_and_needs_pixels():
     # ground-truth SAC has no reward model to render for
     assert not resolve_config("walker-walk", algo="sac", reward_obs="pixels").renders_frames
     assert resolve_config("walker-walk", reward_obs="pixels").renders_frames
+
+
+def test_surf_and_mrn_presets_apply_only_to_runs_that_read_them():
+    # A run that trains with plain BT keeps the SURF/MRN fields' defaults, so configs written
+    # before SURF and MRN existed still match their protocol (a sweep skips or resumes them).
+    from reedrl.algorithms.mrn import MRNConfig
+    from reedrl.rewards.surf import SURFConfig
+
+    plain = resolve_config("walker-walk", algo="pebble")
+    assert plain.surf == SURFConfig() and plain.mrn == MRNConfig()
+    surf = resolve_config("walker-walk", algo="pebble", overrides={"reward_trainer": "surf"})
+    mrn = resolve_config("walker-walk", algo="pebble", overrides={"reward_trainer": "mrn"})
+    assert surf.surf.reward_update == 1000 and surf.mrn == MRNConfig()
+    assert mrn.mrn.num_meta_steps == 1000 and mrn.surf == SURFConfig()

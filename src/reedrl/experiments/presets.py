@@ -131,7 +131,7 @@ REED_PRESETS: dict[str, dict[str, Any]] = {
 
 # SURF and MRN, the paper's other baselines ("their own papers' hyper-parameters unchanged",
 # [tex] L141; BASELINES.md sections 1 and 2, "[SURF]"/"[MRN]" = their public code). Applied to
-# every run, read only with reward_trainer=surf|mrn; every other SURF value is SURFConfig's default
+# runs with reward_trainer=surf (the surf.* rows) or mrn (mrn.*) only; every other SURF value is SURFConfig's default
 # (mu 4, tau 0.99, lambda_u 1, w 5, c 5, inv_label_ratio 10, labelled batch 128).
 BASELINE_PRESETS: dict[str, dict[str, Any]] = {
     "dmc": {
@@ -254,6 +254,14 @@ PROFILES: dict[str, dict[str, Any]] = {
 """Named bundles of overrides: ``paper`` (default, the paper's settings) and ``demo``."""
 
 
+def _baseline_presets(suite: str, name: str, reward_trainer: str) -> dict[str, Any]:
+    """The SURF or MRN rows of ``BASELINE_PRESETS`` for a run with that reward trainer only: a
+    run that does not read them keeps the fields' defaults, so the resolved config of every
+    run made before SURF and MRN existed is unchanged (a sweep resumes or skips it)."""
+    rows = {**BASELINE_PRESETS[suite], **BASELINE_PRESETS.get(name, {})}
+    return {key: value for key, value in rows.items() if key.split(".", 1)[0] == reward_trainer}
+
+
 def resolve_config(
     task: str,
     algo: str = "pebble",
@@ -282,8 +290,7 @@ def resolve_config(
         **TASK_PRESETS.get(name, {}),
         **REED_PRESETS[suite],
         **REED_PRESETS.get(name, {}),
-        **BASELINE_PRESETS[suite],
-        **BASELINE_PRESETS.get(name, {}),
+        **_baseline_presets(suite, name, user.get("reward_trainer", "bt")),
         **(IMAGE_REED_PRESETS.get(suite, {}) if pixels else {}),
         **(IMAGE_REED_PRESETS.get(name, {}) if pixels else {}),
         **(IMAGE_AUG_PRESET if pixels and aux.startswith("image-aug-") else {}),
