@@ -125,12 +125,14 @@ HUMAN_TINY = [
 ]
 
 
-def oracle_choice(store: LabelStore, query_id: int) -> str:
+def oracle_choice(store: LabelStore, query_id: int, window: int = 0) -> str:
     """What the oracle teacher answers, as an on-screen choice (the test reads the true
-    rewards from the store; the page never shows them)."""
+    rewards from the store; the page never shows them). ``window``: SURF's stored steps on each
+    side, which the oracle does not judge (nor is shown)."""
     arrays = store.arrays(query_id)
     swapped = bool(store.query_row(query_id)["swapped"])
-    r1, r2 = float(arrays["true_rewards_1"].astype(np.float64).sum()), float(arrays["true_rewards_2"].astype(np.float64).sum())
+    centre = slice(window, arrays["true_rewards_1"].shape[-1] - window)
+    r1, r2 = (float(arrays[f"true_rewards_{i}"][..., centre].astype(np.float64).sum()) for i in (1, 2))
     if r1 == r2:
         return "equal"
     first_wins = r1 > r2
@@ -159,7 +161,8 @@ def wait_for_store(run_dir: Path, queries: int, process: subprocess.Popen | None
     raise TimeoutError(f"{path} never held {queries} queries")
 
 
-def label_over_http(port: int, store: LabelStore, count: int, process: subprocess.Popen, labeller: str = "script") -> list[int]:
+def label_over_http(port: int, store: LabelStore, count: int, process: subprocess.Popen, labeller: str = "script",
+                    window: int = 0) -> list[int]:
     """Answer ``count`` queries through the API as the oracle would (no browser)."""
 
     def post(path: str, body: dict) -> dict:
@@ -177,7 +180,7 @@ def label_over_http(port: int, store: LabelStore, count: int, process: subproces
         if query is None:
             time.sleep(0.2)
             continue
-        post("/api/answer", {"query_id": query["id"], "labeller": labeller, "choice": oracle_choice(store, query["id"]),
+        post("/api/answer", {"query_id": query["id"], "labeller": labeller, "choice": oracle_choice(store, query["id"], window),
                              "client_id": f"http-{labeller}-{query['id']}"})
         answered.append(query["id"])
     return answered
