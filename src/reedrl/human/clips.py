@@ -87,7 +87,16 @@ def state_capture(task: str) -> StateCapture:
         return lambda env: np.array(env.unwrapped.dmc_env.physics.get_state(), dtype=np.float64)
     if suite == "toy":
         return lambda env: np.array(env.unwrapped._position, dtype=np.float64)
-    raise ClipError(f"the human teacher renders clips of dmc/ and toy/ tasks only, not {task}")
+    if suite == "metaworld":
+        # The MjData that moves (joints, velocities, the gripper's mocap body); where the task
+        # put its objects and goal lives in the model, which a renderer built with the run's env
+        # seed reproduces (the goal is fixed for a run's life).
+        def capture(env: Any) -> np.ndarray:
+            data = env.unwrapped.data
+            return np.concatenate([data.qpos, data.qvel, data.mocap_pos.ravel(), data.mocap_quat.ravel()]).astype(np.float64)
+
+        return capture
+    raise ClipError(f"the human teacher renders clips of dmc/, metaworld/ and toy/ tasks only, not {task}")
 
 
 def state_dim(task: str, env: Any) -> int:
@@ -98,30 +107,56 @@ def state_dim(task: str, env: Any) -> int:
 class Renderer:
     """Frames of simulator states: ``render(states (l, P)) -> (l, size, size, 3) uint8``."""
 
-    def __init__(self, task: str, size: int, episode_length: int | None = None) -> None:
+    def __init__(self, task: str, size: int, episode_length: int | None = None, env_seed: int = 0) -> None:
         self.task, self.size = task, size
         self.suite = task.partition("/")[0]
         self._env: Any = None
-        self._episode_length = episode_length
-        if self.suite not in ("dmc", "toy"):
-            raise ClipError(f"the human teacher renders clips of dmc/ and toy/ tasks only, not {task}")
+        self._episode_length, self._env_seed = episode_length, env_seed
+        if self.suite not in ("dmc", "metaworld", "toy"):
+            raise ClipError(f"the human teacher renders clips of dmc/, metaworld/ and toy/ tasks only, not {task}")
 
     def warm(self) -> None:
         if self.suite == "dmc":
             self._physics().render(self.size, self.size, camera_id=0)
+        elif self.suite == "metaworld":
+            self._metaworld_frame(None)
 
-    def _physics(self) -> Any:
+    def _make_env(self) -> Any:
         if self._env is None:
             os.environ.setdefault("MUJOCO_GL", "egl")
             from reedrl.envs import make_env
 
-            self._env = make_env(self.task, seed=0, episode_length=self._episode_length)
-        return self._env.unwrapped.dmc_env.physics
+            # MetaWorld: the run's construction seed gives the run's task (goal, object
+            # placement), and a reset puts them into the model.
+            self._env = make_env(self.task, seed=self._env_seed, episode_length=self._episode_length)
+            if self.suite == "metaworld":
+                self._env.reset()
+        return self._env
+
+    def _physics(self) -> Any:
+        return self._make_env().unwrapped.dmc_env.physics
+
+    def _metaworld_frame(self, state: np.ndarray | None) -> np.ndarray:
+        import mujoco
+
+        from reedrl.envs.pixels import _metaworld_rgb
+
+        sawyer = self._make_env().unwrapped
+        model, data = sawyer.model, sawyer.data
+        if state is not None:
+            sizes = np.cumsum([model.nq, model.nv, 3 * model.nmocap])
+            qpos, qvel, mocap_pos, mocap_quat = np.split(state, sizes)
+            data.qpos[:], data.qvel[:] = qpos, qvel
+            data.mocap_pos[:], data.mocap_quat[:] = mocap_pos.reshape(-1, 3), mocap_quat.reshape(-1, 4)
+            mujoco.mj_forward(model, data)
+        return np.ascontiguousarray(_metaworld_rgb(sawyer, self.size, True)[::-1, ::-1])  # the camera is upside down
 
     def render(self, states: np.ndarray) -> np.ndarray:
         states = np.asarray(states, np.float64)
         if self.suite == "toy":
             return np.stack([_toy_frame(state, self.size) for state in states])
+        if self.suite == "metaworld":
+            return np.stack([self._metaworld_frame(state) for state in states])
         physics = self._physics()
         frames = []
         for state in states:

@@ -60,6 +60,8 @@ def real_fps(task: str, env: Any) -> float | None:
     """Simulator steps per second of real time (DMC: 1 / control timestep), for the page."""
     if task.startswith("dmc/"):
         return 1.0 / float(env.unwrapped.dmc_env.control_timestep())
+    if task.startswith("metaworld/") and getattr(env.unwrapped, "dt", None):
+        return 1.0 / float(env.unwrapped.dt)  # mujoco timestep x frame skip
     return None
 
 
@@ -99,7 +101,8 @@ class HumanTeacher:
         self.segment_length, self.seed, self.log = segment_length, seed, log
         self.store = LabelStore(self.run_dir / "human" / "labels.sqlite", lease_s=config.lease_s)
         self.store.set_meta(
-            task=task, clip_size=config.clip_size, fps=config.fps, real_fps=fps_real, episode_length=episode_length,
+            task=task, env_seed=derive_seed(seed, "env"), clip_size=config.clip_size, fps=config.fps, real_fps=fps_real,
+            episode_length=episode_length,
             instruction=config.instruction or default_instruction(task), lease_s=config.lease_s, mode=config.mode,
             trainer_status="training",
         )
