@@ -184,3 +184,25 @@ def label_over_http(port: int, store: LabelStore, count: int, process: subproces
                              "client_id": f"http-{labeller}-{query['id']}"})
         answered.append(query["id"])
     return answered
+
+
+def label_beside_an_oracle_run(out: Path, args: list[str], queries_per_session: int, total: int, window: int = 0) -> LabelStore:
+    """Train ``args`` twice, with the oracle and with the human teacher answered over HTTP as
+    the oracle would; both must end cleanly. Returns the human run's store."""
+    from reedrl.human.server import free_port
+
+    port = free_port()
+    oracle = start_train(out, "oracle", *args, "--teacher", "oracle")
+    human = start_train(out, "human", *args, "--teacher", "human", "--set", f"human.port={port}")
+    try:
+        store = wait_for_store(out / "human", queries_per_session, human)
+        wait_healthy(f"http://127.0.0.1:{port}")
+        assert len(label_over_http(port, store, total, human, window=window)) == total
+        for process in (human, oracle):
+            _, err = process.communicate(timeout=300)
+            assert process.returncode == 0, err[-3000:]
+    finally:
+        for process in (human, oracle):
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGKILL)
+    return store

@@ -5,8 +5,6 @@ run's labels and result."""
 from __future__ import annotations
 
 import json
-import os
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +13,7 @@ import pytest
 pytest.importorskip("fastapi")
 
 from reedrl.data.preferences import PreferenceDataset  # noqa: E402
-from reedrl.human.server import free_port  # noqa: E402
-from tests.human.helpers import label_over_http, start_train, wait_for_store, wait_healthy  # noqa: E402
+from tests.human.helpers import label_beside_an_oracle_run  # noqa: E402
 
 PPO = [
     "toy/point-reach", "--algo", "prefppo", "--steps", "900", "--no-progress", "--feedback", "8",
@@ -32,20 +29,7 @@ PPO = [
 
 
 def test_prefppo_labelled_by_an_oracle_like_person_matches_the_oracle_run(tmp_path: Path) -> None:
-    port = free_port()
-    oracle = start_train(tmp_path, "oracle", *PPO, "--teacher", "oracle")
-    human = start_train(tmp_path, "human", *PPO, "--teacher", "human", "--set", f"human.port={port}")
-    try:
-        store = wait_for_store(tmp_path / "human", 4, human)
-        wait_healthy(f"http://127.0.0.1:{port}")
-        assert len(label_over_http(port, store, 8, human)) == 8
-        for process in (human, oracle):
-            _, err = process.communicate(timeout=300)
-            assert process.returncode == 0, err[-3000:]
-    finally:
-        for process in (human, oracle):
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGKILL)
+    store = label_beside_an_oracle_run(tmp_path, PPO, 4, 8)
     got, want = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("human", "oracle"))
     for key in ("feedback_labelled", "reward_accuracy", "final_eval_return"):
         assert got[key] == want[key], key

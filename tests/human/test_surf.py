@@ -4,8 +4,6 @@ SURF's stored l + 2w segments; an oracle-like labeller then gives the oracle run
 from __future__ import annotations
 
 import json
-import os
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +12,7 @@ import pytest
 pytest.importorskip("fastapi")
 
 from reedrl.data.preferences import PreferenceDataset  # noqa: E402
-from reedrl.human.server import free_port  # noqa: E402
-from tests.human.helpers import label_over_http, start_train, wait_for_store, wait_healthy  # noqa: E402
+from tests.human.helpers import label_beside_an_oracle_run  # noqa: E402
 
 WINDOW, LENGTH = 3, 8
 SURF = [
@@ -30,20 +27,7 @@ SURF = [
 
 
 def test_surf_labelled_by_an_oracle_like_person_on_the_centre_matches_the_oracle_run(tmp_path: Path) -> None:
-    port = free_port()
-    oracle = start_train(tmp_path, "oracle", *SURF, "--teacher", "oracle")
-    human = start_train(tmp_path, "human", *SURF, "--teacher", "human", "--set", f"human.port={port}")
-    try:
-        store = wait_for_store(tmp_path / "human", 4, human)
-        wait_healthy(f"http://127.0.0.1:{port}")
-        assert len(label_over_http(port, store, 8, human, window=WINDOW)) == 8
-        for process in (human, oracle):
-            _, err = process.communicate(timeout=300)
-            assert process.returncode == 0, err[-3000:]
-    finally:
-        for process in (human, oracle):
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGKILL)
+    store = label_beside_an_oracle_run(tmp_path, SURF, 4, 8, window=WINDOW)
     # The clips hold the centre only: l states out of the l + 2w stored (toy state = observation).
     arrays = store.arrays(1)
     assert arrays["obs_1"].shape[-2] == LENGTH + 2 * WINDOW and arrays["physics_1"].shape[-2] == LENGTH
