@@ -150,16 +150,19 @@ def test_two_concurrent_labellers_get_different_queries_and_cannot_take_each_oth
 
 
 def test_a_lease_is_kept_on_reload_refused_to_others_and_expires(tmp_path: Path) -> None:
-    c, store = client(tmp_path, queries=2, lease_s=0.5)
+    c, store = client(tmp_path, queries=2, lease_s=60.0)
+    now = [1_000.0]
+    store.clock = lambda: now[0]  # leases expire when the test says, not when the machine is slow
     alice = next_query(c, "alice")
-    assert next_query(c, "alice")["id"] == alice["id"]  # a reloaded page gets its lease back
+    now[0] += 59.0
+    assert next_query(c, "alice")["id"] == alice["id"]  # a reloaded page gets its lease back (renewed)
     bob = next_query(c, "bob")
     assert bob["id"] != alice["id"]
     assert answer(c, alice["id"], "left", labeller="bob").status_code == 409  # leased to alice
+    now[0] += 59.0
+    assert next_query(c, "carol") is None  # alice's renewed lease and bob's still hold
     # Both leases lapse: the query alice left goes to carol.
-    import time
-
-    time.sleep(0.7)
+    now[0] += 2.0
     carol = next_query(c, "carol")
     assert carol["id"] == min(alice["id"], bob["id"])
 

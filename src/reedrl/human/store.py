@@ -28,7 +28,7 @@ import re
 import sqlite3
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -175,6 +175,9 @@ class LabelStore:
     def __init__(self, path: Path | str, lease_s: float = 120.0) -> None:
         self.path = Path(path)
         self.lease_s = float(lease_s)
+        # Every lease and event time is read from here: a test moves it instead of sleeping,
+        # so lease expiry does not depend on how loaded the machine is.
+        self.clock: Callable[[], float] = time.time
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
         self._db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
@@ -220,7 +223,7 @@ class LabelStore:
         """Store ``queries`` (those whose key exists already are kept as they are: a resumed
         trainer posting its session again asks only what is unanswered). Returns each
         query's id, in order."""
-        now = time.time()
+        now = self.clock()
         ids = []
         with self._transaction() as db:
             for query in queries:
@@ -275,7 +278,7 @@ class LabelStore:
         not answered it), even once the trainer has taken it. Returns how many were reopened."""
         with self._transaction() as db:
             count = db.execute("UPDATE query SET needed = needed + 1, closed = 0").rowcount
-            db.execute("INSERT INTO event (at, kind, detail) VALUES (?, 'reopen', ?)", (time.time(), json.dumps({"queries": count})))
+            db.execute("INSERT INTO event (at, kind, detail) VALUES (?, 'reopen', ?)", (self.clock(), json.dumps({"queries": count})))
         return count
 
     def label(self, query_id: int) -> float:
@@ -331,7 +334,7 @@ class LabelStore:
         answered, and that is not leased to as many others as it still needs. None: nothing
         to label now."""
         _check_labeller(labeller)
-        now = time.time() if now is None else now
+        now = self.clock() if now is None else now
         with self._transaction() as db:
             db.execute("DELETE FROM lease WHERE until < ?", (now,))
             held = db.execute(
@@ -382,7 +385,7 @@ class LabelStore:
         _check_labeller(labeller)
         if choice not in CHOICES:
             raise StoreError(f"choice must be one of {', '.join(CHOICES)}, got {choice!r}")
-        now = time.time() if now is None else now
+        now = self.clock() if now is None else now
         with self._transaction() as db:
             previous = db.execute(
                 "SELECT query, labeller, choice FROM answer WHERE client_id = ?", (client_id,)
@@ -419,7 +422,7 @@ class LabelStore:
         """Delete the labeller's last answer while its query is open (the trainer has not
         taken it), and lease the query back to it. Returns the query id."""
         _check_labeller(labeller)
-        now = time.time()
+        now = self.clock()
         with self._transaction() as db:
             row = db.execute(
                 "SELECT a.id, a.query, a.choice, q.closed FROM answer a JOIN query q ON q.id = a.query"
