@@ -6,7 +6,7 @@
 # 2-thread figures meaningless (OpenMP threads spin): the harnesses warn in their tables.
 # Writes benchmarks/results/{ppo_loop,sb3_ppo_sync,sb3_ppo_sharded,bpref_side_by_side}.json and
 # the baselines section of throughput.json. About 40 min on an idle 2-core machine.
-# Needs ../shared/bench (the side-by-side harnesses) and a B-Pref mirror for the B-Pref figures
+# Needs ../shared/bench (the side-by-side harnesses; the SB3 one through benchmarks/harness/, which maps its PPO keys) and a B-Pref mirror for the B-Pref figures
 # (BPREF_GIT_DIR, default /work/.mirror/rll-research+BPref/repo: `fetch github:rll-research/BPref`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,10 +22,10 @@ BPREF_GIT_DIR="${BPREF_GIT_DIR:-/work/.mirror/rll-research+BPref/repo}"
 VENV="${VENV:-$HOME/.cache/reedrl-sb3-venv}"
 export VENV
 
-"$bench/sb3/side_by_side.sh" --only ppo --ppo-iterations 4 --json "$results/sb3_ppo_sync.json"
-"$bench/sb3/side_by_side.sh" --only ppo --ppo-iterations 4 --reedrl-ppo-set prefppo.vector_env=sharded \
+bash benchmarks/harness/sb3_side_by_side.sh --only ppo --ppo-iterations 4 --json "$results/sb3_ppo_sync.json"
+bash benchmarks/harness/sb3_side_by_side.sh --only ppo --ppo-iterations 4 --reedrl-ppo-set prefppo.vector_env=sharded \
   --json "$results/sb3_ppo_sharded.json"
-"$bench/sb3/side_by_side.sh" --only sac --json "$results/sb3_sac.json"
+bash benchmarks/harness/sb3_side_by_side.sh --only sac --json "$results/sb3_sac.json"
 if [ -d "$BPREF_GIT_DIR" ]; then
   BPREF_GIT_DIR="$BPREF_GIT_DIR" "$bench/bpref/side_by_side.sh" --json "$results/bpref_side_by_side.json"
 else

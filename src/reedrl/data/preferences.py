@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from reedrl.data.segments import SegmentPairs
+from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.errors import ConfigError, RunDirectoryError
 
 try:  # advisory lock so two processes never append to one log; not available on Windows
@@ -275,6 +275,22 @@ class PreferenceDataset:
         where = np.flatnonzero(sessions == session)
         order = np.argsort(self._columns["query_indices"].values[where], kind="stable")
         return self._columns["labels"].values[where[order]].copy()
+
+    def session_queries(self, session: int) -> tuple[SegmentPairs, np.ndarray]:
+        """``(pairs, query_indices)`` of every query stored for ``session``, skipped ones
+        included, in query-index order (copies; frames when the log stores them)."""
+        where = np.flatnonzero(self._columns["sessions"].values == session)
+        where = where[np.argsort(self._columns["query_indices"].values[where], kind="stable")]
+
+        def segments(side: str) -> Segments:
+            frames = self._columns[f"frames_{side}"].values[where] if self.frame_shape is not None else None
+            return Segments(
+                self._columns[f"obs_{side}"].values[where], self._columns[f"act_{side}"].values[where],
+                self._columns[f"true_rewards_{side}"].values[where], self._columns[f"start_indices_{side}"].values[where],
+                frames,
+            )
+
+        return SegmentPairs(segments("1"), segments("2")), self._columns["query_indices"].values[where].copy()
 
     def start_index_pairs(self) -> np.ndarray:
         """``(num_queries, 2)`` int64 buffer start indices of every stored query's two segments."""

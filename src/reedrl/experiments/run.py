@@ -152,12 +152,17 @@ def preference_parts(
         preferences = PreferenceDataset.open(run_dir.preferences_path)
     else:
         preferences = PreferenceDataset.create(run_dir.preferences_path, obs_dim, act_dim, config.stored_segment_length, frame_shape=frames)
+    reward_trainer = make_reward_trainer(
+        config.reward_trainer, reward_model, config.reward, numpy_generator(config.seed, "reward-trainer"),
+        surf=config.surf, segment_length=pebble.segment_length, recent_episodes=pebble.recent_episodes,
+    )
+    if _records_queries(config):
+        from reedrl.human.record import QueryRecorder
+
+        hooks.append(QueryRecorder.for_run(config, run_dir.path, window=getattr(reward_trainer, "window", 0)))
     return PreferenceParts(
         reward_model=reward_model,
-        reward_trainer=make_reward_trainer(
-            config.reward_trainer, reward_model, config.reward, numpy_generator(config.seed, "reward-trainer"),
-            surf=config.surf, segment_length=pebble.segment_length, recent_episodes=pebble.recent_episodes,
-        ),
+        reward_trainer=reward_trainer,
         teacher=_make_run_teacher(config, run_dir, episode_length),
         sampler=make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier),
         preferences=preferences,
@@ -180,10 +185,15 @@ def _make_run_teacher(config: RunConfig, run_dir: RunDirectory, episode_length: 
     )
 
 
+def _records_queries(config: RunConfig) -> bool:
+    """A synthetic-teacher run that keeps its queries for people to relabel (``human.record``)."""
+    return config.learns_reward and config.human.record and config.pebble.teacher != HUMAN_TEACHER
+
+
 def _human_state_capture(config: RunConfig, env: Any) -> tuple[Any, int | None]:
     """``(capture, state size)`` of the simulator state the buffer keeps for clips, only
-    with the human teacher: other runs store nothing more."""
-    if not (config.learns_reward and config.pebble.teacher == HUMAN_TEACHER):
+    with the human teacher or ``human.record``: other runs store nothing more."""
+    if not (config.learns_reward and (config.pebble.teacher == HUMAN_TEACHER or config.human.record)):
         return None, None
     from reedrl.human.clips import state_capture
 
@@ -372,8 +382,9 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
     finally:
         bar.close()
         logger.close()
-        if (close_teacher := getattr(parts.teacher, "close", None)) is not None:
-            close_teacher()  # the human teacher's labelling server
+        for closing in (parts.teacher, *getattr(parts, "hooks", ())):
+            if (close := getattr(closing, "close", None)) is not None:
+                close()  # the human teacher's labelling server, the query recorder's store
     if parts.reward_model is not None:
         save_reward_model(run_dir.path, parts.reward_model)
     summary = {
@@ -446,6 +457,10 @@ def check_components(config: RunConfig) -> None:
 
             check_human(config.task, config.algo, config.human, config.prefppo.vector_env)
         else:
+            if config.human.record:
+                from reedrl.human.teacher import check_states
+
+                check_states(config.task, config.algo, config.prefppo.vector_env, "human.record=true")
             make_teacher(
                 pebble.teacher,
                 segment_length=pebble.segment_length,

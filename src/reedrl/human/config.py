@@ -54,6 +54,13 @@ class HumanConfig:
     """Frame rate the clips play at (shown on the page with the slow-down against real time)."""
     instruction: str = ""
     """Text shown above the clips (empty: a default naming the task)."""
+    record: bool = False
+    """With a synthetic teacher: keep every session's queries, with their segments' simulator
+    states, in the labelling store (``RUN/human/labels.sqlite``) so that people can relabel the
+    run's queries later, during or after training, with ``reedrl label RUN`` (their answers
+    never reach the trainer). Costs one simulator state per buffered step (walker: 18
+    float64). Off by default: B-Pref stores nothing of the kind. Implied by
+    ``pebble.teacher=human``."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -72,6 +79,8 @@ class HumanConfig:
             raise ConfigError(f"human.redundancy must be an integer in [1, 10], got {self.redundancy!r}")
         if isinstance(self.clip_size, bool) or not isinstance(self.clip_size, int) or not 16 <= self.clip_size <= 1024:
             raise ConfigError(f"human.clip_size must be an integer in [16, 1024], got {self.clip_size!r}")
+        if not isinstance(self.record, bool):
+            raise ConfigError(f"human.record must be true or false, got {self.record!r}")
         if len(self.instruction) > 500:
             raise ConfigError("human.instruction must be at most 500 characters")
 

@@ -244,7 +244,7 @@ def open_run(run_dir: Path, lease_s: float | None = None) -> tuple[LabelStore, A
     folder = Path(run_dir) / "human"
     path = folder / "labels.sqlite"
     if not path.is_file():
-        raise ServerError(f"{run_dir} has no labelling store ({path}): train it with --teacher human")
+        raise ServerError(f"{run_dir} has no labelling store ({path}): train it with --teacher human, or with --set human.record=true to relabel a synthetic teacher's queries")
     store = LabelStore(path)
     meta = store.meta()
     if lease_s is not None:

@@ -65,14 +65,40 @@ def real_fps(task: str, env: Any) -> float | None:
     return None
 
 
+def open_run_store(run_dir: Path, config: HumanConfig, task: str, seed: int, episode_length: int | None,
+                   fps_real: float | None) -> LabelStore:
+    """The run's labelling store (``RUN/human/labels.sqlite``) with what its server needs to
+    render and explain the clips: the task, the env seed (MetaWorld's objects and goal), the
+    clip settings and the instruction."""
+    store = LabelStore(Path(run_dir) / "human" / "labels.sqlite", lease_s=config.lease_s)
+    store.set_meta(
+        task=task, env_seed=derive_seed(seed, "env"), clip_size=config.clip_size, fps=config.fps, real_fps=fps_real,
+        episode_length=episode_length,
+        instruction=config.instruction or default_instruction(task), lease_s=config.lease_s, mode=config.mode,
+        trainer_status="training",
+    )
+    return store
+
+
+def shown_swapped(seed: int, session: int, index: int) -> bool:
+    """Whether query ``index`` of ``session`` shows its first segment on the right (recorded)."""
+    return bool(derive_seed(seed, "human-swap", session, index) % 2)
+
+
+def check_states(task: str, algo: str, vector_env: str, what: str) -> None:
+    """Fail before a run is written when ``what`` (a setting) needs simulator states this run
+    cannot keep: a task without clips, or PrefPPO's envs in other processes."""
+    state_capture(task)
+    if algo == "prefppo" and vector_env != "sync":
+        raise ConfigError(f"{what} with --algo prefppo needs prefppo.vector_env=sync "
+                          "(the simulator states for clips are read from the envs in this process)")
+
+
 def check_human(task: str, algo: str, config: HumanConfig, vector_env: str = "sync") -> None:
     """Fail before a run is written: the extra, ffmpeg, a renderable task, the loop, the port."""
     require_extra()
     ffmpeg_exe()
-    state_capture(task)
-    if algo == "prefppo" and vector_env != "sync":
-        raise ConfigError("pebble.teacher=human with --algo prefppo needs prefppo.vector_env=sync "
-                          "(the simulator states for clips are read from the envs in this process)")
+    check_states(task, algo, vector_env, "pebble.teacher=human")
     if config.port:
         check_port(config.host, config.port)
 
@@ -99,13 +125,7 @@ class HumanTeacher:
         ffmpeg_exe()
         self.config, self.run_dir, self.task = config, Path(run_dir), task
         self.segment_length, self.seed, self.log = segment_length, seed, log
-        self.store = LabelStore(self.run_dir / "human" / "labels.sqlite", lease_s=config.lease_s)
-        self.store.set_meta(
-            task=task, env_seed=derive_seed(seed, "env"), clip_size=config.clip_size, fps=config.fps, real_fps=fps_real,
-            episode_length=episode_length,
-            instruction=config.instruction or default_instruction(task), lease_s=config.lease_s, mode=config.mode,
-            trainer_status="training",
-        )
+        self.store = open_run_store(self.run_dir, config, task, seed, episode_length, fps_real)
         self.token = config.token or (None if is_loopback(config.host) else _run_token(self.run_dir / "human" / "token"))
         self.port = config.port or free_port(config.host)
         self._server: subprocess.Popen | None = None
@@ -147,7 +167,7 @@ class HumanTeacher:
         posted = [
             PostedQuery(
                 context.session, index, context.step, queries.subset(np.array([index])), physics_1[index], physics_2[index],
-                swapped=bool(derive_seed(self.seed, "human-swap", context.session, index) % 2),
+                swapped=shown_swapped(self.seed, context.session, index),
             )
             for index in range(len(queries))
         ]

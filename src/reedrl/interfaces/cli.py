@@ -82,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
                        help="a --teacher human run: the B-Pref teacher scalars (beta, mistake rate, equal threshold, "
                        "gamma) and the left/right bias that best explain each labeller")
 
-    label = sub.add_parser("label", help="serve a run's queries for labelling in the browser (a running or finished --teacher human run)")
+    label = sub.add_parser("label", help="serve a run's queries for labelling in the browser (a running or finished --teacher human or --set human.record=true run)")
     label.add_argument("run_dir", help="a run directory trained with --teacher human")
     label.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; another address gets a token, generated and printed unless --token)")
     label.add_argument("--port", type=int, default=8765, help="TCP port (default 8765)")
