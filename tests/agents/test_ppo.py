@@ -6,8 +6,15 @@ import pytest
 import torch
 
 from reedrl.agents import PPOAgent, PPOConfig, PPORollout, clipped_surrogate, gae
-from reedrl.agents.ppo import explained_variance, ppo_loss
+from reedrl.agents.ppo import (
+    GaussianActorCritic,
+    StackedGaussianActorCritic,
+    explained_variance,
+    ppo_loss,
+    stacked_state_from_reference,
+)
 from reedrl.errors import ConfigError
+from reedrl.nn import optim
 
 OBS, ACT = 3, 2
 SMALL = PPOConfig(hidden_units=16, hidden_layers=2, batch_size=8, n_epochs=2, learning_rate=1e-3)
@@ -184,9 +191,10 @@ def test_initialisation_follows_sb3():
     torch.testing.assert_close(w @ w.T, torch.eye(1))  # orthogonal rows, gain 1
     w = p.action_net.weight.detach()
     torch.testing.assert_close(w @ w.T, 0.01**2 * torch.eye(ACT))
-    w = p.policy_trunk[2].weight.detach()  # square hidden layer: sqrt(2) * orthogonal
-    torch.testing.assert_close(w @ w.T, 2.0 * torch.eye(16), atol=1e-5, rtol=0)
-    assert all(torch.all(m.bias == 0) for m in p.modules() if isinstance(m, torch.nn.Linear))
+    for member in (0, 1):  # the policy's and the value's square hidden layer: sqrt(2) * orthogonal
+        w = p.trunks[2].weight[member].detach()
+        torch.testing.assert_close(w.T @ w, 2.0 * torch.eye(16), atol=1e-5, rtol=0)
+    assert all(torch.all(b == 0) for name, b in p.named_parameters() if name.endswith("bias"))
     assert torch.all(p.log_std == -0.5) and p.log_std.shape == (ACT,)
 
 
@@ -431,3 +439,54 @@ def test_ppo_learns_to_reach_the_origin(use_sde):
     after = greedy_return(agent, starts, horizon)
     assert before < -12, before
     assert after > -2.5, (before, after)  # optimal is about -0.8
+
+
+# ------------------------------------------------- the stacked fast path against the reference
+@pytest.mark.parametrize("use_sde", [False, True])
+def test_stacked_actor_critic_equals_the_reference_networks_from_the_same_draws(use_sde):
+    """The agent's stacked trunks (one baddbmm per layer for policy and value) and the plain
+    GaussianActorCritic: the same parameters from the same generator, the same outputs, the
+    same gradients, and the same parameters after Adam steps on PPO's loss."""
+    nets = []
+    for cls in (GaussianActorCritic, StackedGaussianActorCritic):
+        net = cls(OBS, ACT, 16, 3, use_sde)
+        net.reset_parameters(torch.Generator().manual_seed(3), -0.5)
+        nets.append(net)
+    reference, stacked = nets
+    converted = stacked_state_from_reference(reference.state_dict())
+    assert converted.keys() == stacked.state_dict().keys()
+    for key, value in stacked.state_dict().items():
+        assert torch.equal(value, converted[key]), key  # bit-identical initialisation
+    rng = torch.Generator().manual_seed(4)
+    obs, actions = torch.randn(64, OBS, generator=rng), torch.randn(64, ACT, generator=rng)
+    old, advantages, returns = torch.randn(64, generator=rng) - 3, torch.randn(64, generator=rng), torch.randn(64, generator=rng)
+    for a, b in zip(reference.evaluate(obs, actions), stacked.evaluate(obs, actions), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(reference.value(obs), stacked.value(obs), rtol=1e-5, atol=1e-6)
+    for a, b in zip(reference.distribution(obs), stacked.distribution(obs), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    optimisers = [optim.adam(net.parameters(), lr=1e-3, eps=1e-5) for net in nets]
+    for _ in range(5):
+        for net, optimiser in zip(nets, optimisers, strict=True):
+            loss, _ = ppo_loss(net, obs, actions, old, advantages, returns, 0.2, vf_coef=0.5, ent_coef=0.01,
+                               normalize_advantage=True)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+    after = stacked_state_from_reference(reference.state_dict())
+    for key, value in stacked.state_dict().items():
+        torch.testing.assert_close(value, after[key], rtol=1e-4, atol=1e-6, msg=key)
+    moved = stacked_state_from_reference(nets[0].state_dict())["trunks.0.weight"]
+    assert not torch.equal(moved, converted["trunks.0.weight"])  # the steps did change the weights
+
+
+def test_an_agent_loads_a_checkpoint_of_the_reference_layout():
+    agent = make_agent()
+    state = agent.state_dict()
+    reference = GaussianActorCritic(OBS, ACT, agent.config.hidden_units, agent.config.hidden_layers, False)
+    reference.reset_parameters(torch.Generator().manual_seed(9), 0.0)
+    state = {**state, "policy": reference.state_dict()}
+    other = make_agent()
+    other.load_state_dict(state)
+    obs = torch.randn(8, OBS)
+    torch.testing.assert_close(other.policy.value(obs), reference.value(obs), rtol=1e-5, atol=1e-6)

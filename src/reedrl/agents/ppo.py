@@ -30,6 +30,7 @@ from torch.nn import functional as F
 
 from reedrl.errors import ConfigError
 from reedrl.nn import optim
+from reedrl.nn.ensemble import EnsembleLinear
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 # SB3 ``StateDependentNoiseDistribution.epsilon``: keeps the gSDE std above zero when every
@@ -313,6 +314,88 @@ class GaussianActorCritic(nn.Module):
         return gaussian_log_prob(raw_actions, mean, std), gaussian_entropy(std), self.value(obs)
 
 
+class StackedGaussianActorCritic(nn.Module):
+    """:class:`GaussianActorCritic` with its policy and value trunks stacked: member 0 of each
+    :class:`~reedrl.nn.ensemble.EnsembleLinear` is the policy's layer, member 1 the value's, so
+    both trunks take one batched matmul (``baddbmm``) and one tanh per hidden layer instead of
+    two of each, and half as many backward nodes. That is the agent's fast path: a PPO
+    minibatch at the paper's sizes (3 x 256, batch 128) is dominated by per-operation overhead,
+    not by the matmuls. The same functions as the reference, from the same generator draws
+    (``reset_parameters``), in the same parameter order; ``tests/agents/test_ppo.py`` holds the
+    two equal (:func:`stacked_state_from_reference` converts a reference state dict).
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden_units: int, hidden_layers: int, use_sde: bool) -> None:
+        super().__init__()
+        self.use_sde = use_sde
+        layers: list[nn.Module] = []
+        width = obs_dim
+        for _ in range(hidden_layers):
+            layers += [EnsembleLinear(2, width, hidden_units), nn.Tanh()]
+            width = hidden_units
+        self.trunks = nn.Sequential(*layers)
+        self.action_net = nn.Linear(hidden_units, act_dim)
+        self.value_net = nn.Linear(hidden_units, 1)
+        self.log_std = nn.Parameter(torch.empty((hidden_units, act_dim) if use_sde else (act_dim,)))
+
+    def _linears(self) -> list[EnsembleLinear]:
+        return [layer for layer in self.trunks if isinstance(layer, EnsembleLinear)]
+
+    def reset_parameters(self, generator: torch.Generator, log_std_init: float) -> None:
+        """As :meth:`GaussianActorCritic.reset_parameters`, draw for draw: the policy trunk's
+        layers, the value trunk's, then the two heads."""
+        with torch.no_grad():
+            for member in (0, 1):
+                for layer in self._linears():
+                    weight = torch.empty(layer.out_features, layer.in_features, device=layer.weight.device)
+                    nn.init.orthogonal_(weight, gain=HIDDEN_GAIN, generator=generator)
+                    layer.weight[member].copy_(weight.T)  # EnsembleLinear keeps (in, out)
+                    layer.bias[member].zero_()
+            _orthogonal_(self.action_net, POLICY_HEAD_GAIN, generator)
+            _orthogonal_(self.value_net, VALUE_HEAD_GAIN, generator)
+            self.log_std.fill_(log_std_init)
+
+    def heads(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """obs ``(B, obs_dim)`` -> (mean, std, latent, value): both trunks in one pass."""
+        latents = self.trunks(obs.unsqueeze(0).expand(2, -1, -1))  # (2, B, hidden)
+        latent = latents[0]
+        mean = self.action_net(latent)
+        if self.use_sde:
+            variance = latent.detach().square() @ self.log_std.exp().square()
+            std = torch.sqrt(variance + _SDE_EPSILON)
+        else:
+            std = self.log_std.exp().expand_as(mean)
+        return mean, std, latent, self.value_net(latents[1]).squeeze(-1)
+
+    def distribution(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mean, std, latent, _ = self.heads(obs)
+        return mean, std, latent
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs ``(B, obs_dim)`` -> V(s) ``(B,)``: the value member only."""
+        x = obs
+        for layer in self._linears():
+            x = torch.addmm(layer.bias[1], x, layer.weight[1]).tanh()
+        return self.value_net(x).squeeze(-1)
+
+    def evaluate(self, obs: torch.Tensor, raw_actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mean, std, _, value = self.heads(obs)
+        return gaussian_log_prob(raw_actions, mean, std), gaussian_entropy(std), value
+
+
+def stacked_state_from_reference(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A :class:`GaussianActorCritic` state dict as :class:`StackedGaussianActorCritic`'s (for
+    checkpoints written before the trunks were stacked, and for the equality tests)."""
+    out = {key: value for key, value in state.items() if not key.startswith(("policy_trunk.", "value_trunk."))}
+    layers = sorted({int(key.split(".")[1]) for key in state if key.startswith("policy_trunk.")})
+    for index in layers:
+        out[f"trunks.{index}.weight"] = torch.stack(
+            [state[f"policy_trunk.{index}.weight"].T, state[f"value_trunk.{index}.weight"].T])
+        out[f"trunks.{index}.bias"] = torch.stack(
+            [state[f"policy_trunk.{index}.bias"], state[f"value_trunk.{index}.bias"]]).unsqueeze(1)
+    return out
+
+
 def _orthogonal_(module: nn.Module, gain: float, generator: torch.Generator) -> None:
     with torch.no_grad():
         for layer in module.modules():
@@ -427,7 +510,7 @@ class PPOAgent:
         # Built on the meta device, then allocated and initialised from ``generator``: the
         # modules' own default init would draw from (and advance) torch's global RNG.
         with torch.device("meta"):
-            policy = GaussianActorCritic(obs_dim, act_dim, c.hidden_units, c.hidden_layers, c.use_sde)
+            policy = StackedGaussianActorCritic(obs_dim, act_dim, c.hidden_units, c.hidden_layers, c.use_sde)
         self.policy = policy.to_empty(device=self.device)
         self.policy.reset_parameters(generator, c.log_std_init)
         self.optimizer = optim.adam(self.policy.parameters(), lr=c.learning_rate, eps=c.adam_eps)
@@ -452,7 +535,7 @@ class PPOAgent:
         Deterministic: raw = mean; the gSDE schedule does not advance.
         """
         obs_t = self._obs(obs, "act")
-        mean, std, latent = self.policy.distribution(obs_t)
+        mean, std, latent, value = self.policy.heads(obs_t)
         if deterministic:
             raw = mean
         elif self.config.use_sde:
@@ -461,7 +544,6 @@ class PPOAgent:
             eps = torch.randn(mean.shape, generator=self.generator, device=self.device, dtype=mean.dtype)
             raw = mean + std * eps
         log_prob = gaussian_log_prob(raw, mean, std)
-        value = self.policy.value(obs_t)
         raw_np = raw.cpu().numpy()
         return PPOStep(np.clip(raw_np, -1.0, 1.0), raw_np, log_prob.cpu().numpy(), value.cpu().numpy())
 
@@ -551,7 +633,8 @@ class PPOAgent:
         if n == 0:
             raise ValueError("update: the rollout is empty")
         params = list(self.policy.parameters())
-        sums: dict[str, torch.Tensor] = {}
+        names: list[str] = []
+        total: torch.Tensor | None = None
         minibatches = 0
         fields = ("obs", "raw_actions", "log_probs", "advantages", "returns")
         for _ in range(epochs):
@@ -569,13 +652,15 @@ class PPOAgent:
                 loss.backward()
                 optim.clip_grad_norm_(params, c.max_grad_norm)
                 self.optimizer.step()
-                for key, value in metrics.items():
-                    sums[key] = sums[key] + value if key in sums else value
+                names = names or list(metrics)
+                stacked = torch.stack(list(metrics.values()))  # one add per minibatch, not one per metric
+                total = stacked if total is None else total + stacked
                 minibatches += 1
         # The std changed: gSDE noise drawn before the update no longer matches it (SB3 redraws
         # at every rollout start).
         self.reset_noise()
-        metrics = {key: total / minibatches for key, total in sums.items()}
+        assert total is not None
+        metrics = dict(zip(names, total / minibatches, strict=True))
         metrics["train/explained_variance"] = explained_variance(data["values"], data["returns"])
         metrics["train/std"] = self.policy.log_std.detach().exp().mean()
         values = torch.stack([v.reshape(()) for v in metrics.values()]).tolist()  # the one sync
@@ -610,7 +695,10 @@ class PPOAgent:
         # Optimizer.load_state_dict keeps same-device tensors by reference: copy, or the two
         # agents would share (and both mutate) the Adam moments.
         state = copy.deepcopy(state)
-        self.policy.load_state_dict(state["policy"])  # type: ignore[arg-type]
+        policy_state = state["policy"]
+        if any(key.startswith("policy_trunk.") for key in policy_state):  # type: ignore[union-attr]
+            policy_state = stacked_state_from_reference(policy_state)  # type: ignore[arg-type]
+        self.policy.load_state_dict(policy_state)  # type: ignore[arg-type]
         self.optimizer.load_state_dict(state["optimizer"])  # type: ignore[arg-type]
         # A checkpoint loaded with map_location=cuda moves the state tensor there, but every
         # generator (CUDA ones too) takes its state as a CPU ByteTensor.
