@@ -261,6 +261,14 @@ def gaussian_entropy(std: torch.Tensor) -> torch.Tensor:
     return (0.5 + _HALF_LOG_2PI + std.log()).sum(-1)
 
 
+def policy_std(mean: torch.Tensor, latent: torch.Tensor, log_std: torch.Tensor, use_sde: bool) -> torch.Tensor:
+    """The policy's std ``(B, act_dim)``: ``exp(log_std)`` broadcast, or with gSDE
+    ``sqrt(z^2 @ exp(log_std)^2 + 1e-6)`` on the detached last hidden layer ``z``."""
+    if use_sde:
+        return torch.sqrt(latent.detach().square() @ log_std.exp().square() + _SDE_EPSILON)
+    return log_std.exp().expand_as(mean)
+
+
 class GaussianActorCritic(nn.Module):
     """Separate policy and value MLPs (``hidden_layers`` x (Linear, tanh)) on the observation.
 
@@ -296,12 +304,7 @@ class GaussianActorCritic(nn.Module):
         last hidden layer ``(B, hidden_units)`` (the gSDE features)."""
         latent = self.policy_trunk(obs)
         mean = self.action_net(latent)
-        if self.use_sde:
-            variance = latent.detach().square() @ self.log_std.exp().square()
-            std = torch.sqrt(variance + _SDE_EPSILON)
-        else:
-            std = self.log_std.exp().expand_as(mean)
-        return mean, std, latent
+        return mean, policy_std(mean, latent, self.log_std, self.use_sde), latent
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """obs ``(B, obs_dim)`` -> V(s) ``(B,)``."""
@@ -360,11 +363,7 @@ class StackedGaussianActorCritic(nn.Module):
         latents = self.trunks(obs.unsqueeze(0).expand(2, -1, -1))  # (2, B, hidden)
         latent = latents[0]
         mean = self.action_net(latent)
-        if self.use_sde:
-            variance = latent.detach().square() @ self.log_std.exp().square()
-            std = torch.sqrt(variance + _SDE_EPSILON)
-        else:
-            std = self.log_std.exp().expand_as(mean)
+        std = policy_std(mean, latent, self.log_std, self.use_sde)
         return mean, std, latent, self.value_net(latents[1]).squeeze(-1)
 
     def distribution(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
