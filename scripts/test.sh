@@ -10,6 +10,8 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 workers="${REEDRL_TEST_WORKERS:-2}"
 if [ "$workers" -gt 0 ]; then
   export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
-  exec .venv/bin/python -m pytest -q -n "$workers" "$@"
+  # worksteal: an idle worker takes queued tests from the busy one, so the minutes-long
+  # learning tests do not leave one core idle at the end.
+  exec .venv/bin/python -m pytest -q -n "$workers" --dist worksteal "$@"
 fi
 exec .venv/bin/python -m pytest -q "$@"

@@ -206,11 +206,19 @@ PIXEL_TINY = [
 ]
 
 
+# CI runs each --aux choice once and both suites with none (6 cases, button-press +
+# reed-distillation being the command); the other 4 of the full grid run with -m slow.
+PIXEL_IN_CI = {
+    ("walker-walk", "none"), ("walker-walk", "reed-contrastive"), ("walker-walk", "image-aug-distillation"),
+    ("button-press", "none"), ("button-press", "reed-distillation"), ("button-press", "image-aug-contrastive"),
+}
+
+
 @pytest.mark.parametrize(
     "task,aux",
     [  # every --aux choice on both suites
-        (task, aux)
-        for task in ("walker-walk", "button-press")  # button-press + reed-distillation: the command
+        pytest.param(task, aux, marks=() if (task, aux) in PIXEL_IN_CI else pytest.mark.slow)
+        for task in ("walker-walk", "button-press")
         for aux in ("none", "reed-distillation", "reed-contrastive", "image-aug-distillation", "image-aug-contrastive")
     ],
 )
