@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 import torch
 
-from reedrl.algorithms.prefppo import PrefPPOLoop, PrefPPOState
+from reedrl.agents import PPOAgent
+from reedrl.algorithms.prefppo import PrefPPOLoop, PrefPPOState, resolve_vector_env
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.experiments.presets import feedback_schedule, resolve_config
 from reedrl.experiments.run import build_ppo_components, new_run
@@ -176,3 +177,47 @@ def test_sharded_vector_env_runs_the_same_prefppo_as_sync(tmp_path):
     *_, sessions_sharded, evals_sharded = recorded_toy_run(tmp_path / "sharded", **overrides, **{"prefppo.vector_env": "sharded"})
     assert sessions_sharded == sessions_sync and len(sessions_sync) == 2
     assert evals_sharded == evals_sync and len(evals_sync) >= 2
+
+
+@pytest.mark.parametrize("task,overrides,expected", [
+    ("walker-walk", {"threads": 2}, "sharded"),
+    ("metaworld/button-press-v3", {"threads": 4}, "sharded"),
+    ("walker-walk", {"threads": 1}, "sync"),  # a sweep's one-core run keeps to its core
+    ("walker-walk", {"threads": 2, "human.record": True}, "sync"),  # clips read states in-process
+    ("toy/point-reach", {"threads": 2}, "sync"),  # too cheap for a process hop per step
+    ("walker-walk", {"threads": 2, "prefppo.vector_env": "async"}, "async"),  # explicit choices stay
+    ("walker-walk", {"threads": 1, "prefppo.vector_env": "sharded"}, "sharded"),
+])
+def test_auto_vector_env_picks_sharded_only_where_it_pays(task, overrides, expected):
+    config = resolve_config(task, algo="prefppo", aux="none", overrides=overrides)
+    assert config.prefppo.vector_env == overrides.get("prefppo.vector_env", "auto")
+    assert resolve_vector_env(config) == expected
+
+
+def test_rollouts_act_on_one_torch_thread_and_restore_the_run_s_count(tmp_path, monkeypatch):
+    # After each op, idle torch threads spin on the core the env workers need: acting (a
+    # (num_envs, obs) forward) runs on one thread; the update gets the run's threads back.
+    seen: dict[str, set[int]] = {"act": set(), "update": set()}
+    act, update = PPOAgent.act, PPOAgent.update
+
+    def spy_act(self, *args, **kwargs):
+        seen["act"].add(torch.get_num_threads())
+        return act(self, *args, **kwargs)
+
+    def spy_update(self, *args, **kwargs):
+        seen["update"].add(torch.get_num_threads())
+        return update(self, *args, **kwargs)
+
+    monkeypatch.setattr(PPOAgent, "act", spy_act)
+    monkeypatch.setattr(PPOAgent, "update", spy_update)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        recorded_toy_run(tmp_path, **{"steps": 4400, "pebble.feedback": 40, "pebble.queries_per_session": 20, "threads": 2})
+    finally:
+        after = torch.get_num_threads()
+        torch.set_num_threads(before)
+    assert seen["update"] == {2} and 1 in seen["act"]
+    # the unsupervised phase (its k-NN reward is a large product per step) and evaluation act
+    # with the run's threads
+    assert seen["act"] == {1, 2} and after == 2

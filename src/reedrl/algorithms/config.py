@@ -80,7 +80,7 @@ class PebbleConfig:
         return -(-self.feedback // self.queries_per_session)
 
 
-VECTOR_ENVS = ("sync", "async", "sharded")
+VECTOR_ENVS = ("auto", "sync", "async", "sharded")
 
 
 @dataclass(frozen=True)
@@ -103,11 +103,16 @@ class PrefPPOConfig:
     ``norm_reward=False``); the reward model and the stored segments keep raw observations."""
     clip_obs: float = 10.0
     """Normalised observations are clipped to +-clip_obs (SB3 ``VecNormalize`` default)."""
-    vector_env: str = "sync"
+    vector_env: str = "auto"
     """``sync`` (gymnasium's, one process; measured faster than ``async`` on 2 cores: 1,756
-    against 1,428 walker steps/s at 32 envs), ``async`` (gymnasium's, a process per env) or
+    against 1,428 walker steps/s at 32 envs), ``async`` (gymnasium's, a process per env),
     ``sharded`` (:class:`reedrl.envs.sharded.ShardedVectorEnv`: ``env_workers`` processes,
-    each stepping a shard of the envs; the same episodes as ``sync``)."""
+    each stepping a shard of the envs; the same episodes as ``sync``) or ``auto`` (the default:
+    ``sharded`` for a DMC or MetaWorld task when the run has 2 or more torch threads and needs no
+    simulator states (``pebble.teacher=human``, ``human.record``), else ``sync``; see
+    :func:`reedrl.algorithms.prefppo.resolve_vector_env`). The whole PPO loop on walker at 2
+    threads ran at 1.45x Stable-Baselines3's with ``sharded`` (README, PrefPPO speed); a run
+    given one thread (a sweep's) keeps to one core with ``sync``."""
     env_workers: int = 2
     """Worker processes of ``vector_env=sharded`` (one per core of the 2-core target machine)."""
 

@@ -31,6 +31,7 @@ same seeds and continues exactly as the uninterrupted run.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import time
@@ -53,12 +54,14 @@ from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
 from reedrl.envs.sharded import ShardedVectorEnv
 from reedrl.experiments.config import RunConfig
+from reedrl.human.config import HUMAN_TEACHER
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
 from reedrl.rewards.rune import RuneBonus
 from reedrl.teachers.base import Teacher
 from reedrl.utils.rng import derive_seed
 from reedrl.utils.running_stats import RunningMeanStd
+from reedrl.utils.threads import torch_threads
 
 
 @dataclass
@@ -166,15 +169,33 @@ class PrefPPOComponents:
         return self.config.algo == "prefppo"
 
 
+def resolve_vector_env(config: RunConfig) -> str:
+    """``prefppo.vector_env`` with ``auto`` resolved: ``sharded`` for a simulator task (DMC,
+    MetaWorld) when the run has 2+ torch threads (``threads``, or torch's default when unset),
+    and needs no simulator states from the envs (a human teacher's clips or
+    ``human.record`` read them in this process); else ``sync``. A toy task's envs are too cheap
+    to pay for a process hop per step; a one-thread run (a sweep's) keeps to its core."""
+    choice = config.prefppo.vector_env
+    if choice != "auto":
+        return choice
+    threads = config.threads if config.threads is not None else torch.get_num_threads()
+    simulator = config.task.startswith(("dmc/", "metaworld/"))
+    needs_states = config.pebble.teacher == HUMAN_TEACHER or config.human.record
+    sharded = simulator and threads >= 2 and not needs_states
+    return "sharded" if sharded else "sync"
+
+
 def make_vector_env(config: RunConfig) -> gym.vector.VectorEnv:
     """``prefppo.num_envs`` copies of the task (one construction seed: a MetaWorld goal is the
-    run's, as for SAC), sync, async or sharded, with autoreset disabled (the loop resets, seeded)."""
+    run's, as for SAC), sync, async or sharded (:func:`resolve_vector_env`), with autoreset
+    disabled (the loop resets, seeded)."""
     env_seed = derive_seed(config.seed, "env")
     build = functools.partial(make_env, config.task, seed=env_seed, episode_length=config.episode_length)
     fns = [build] * config.prefppo.num_envs
-    if config.prefppo.vector_env == "sharded":
+    kind = resolve_vector_env(config)
+    if kind == "sharded":
         return ShardedVectorEnv(fns, num_workers=config.prefppo.env_workers)
-    cls = gym.vector.SyncVectorEnv if config.prefppo.vector_env == "sync" else gym.vector.AsyncVectorEnv
+    cls = gym.vector.SyncVectorEnv if kind == "sync" else gym.vector.AsyncVectorEnv
     return cls(fns, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
 
 
@@ -255,7 +276,7 @@ class PrefPPOLoop:
     def _collect(self, obs: np.ndarray, horizon: int, unsupervised: bool) -> tuple[dict[str, np.ndarray], np.ndarray, bool]:
         """One rollout of ``horizon`` steps per env. Returns its arrays, the obs after it and
         whether every env is at an episode start (a clean boundary)."""
-        p, s = self.parts, self.state
+        p = self.parts
         n, obs_dim = obs.shape
         act_dim = p.envs.single_action_space.shape[0]
         out = {
@@ -270,6 +291,24 @@ class PrefPPOLoop:
             "terminated": np.zeros((horizon, n), bool),
             "truncated": np.zeros((horizon, n), bool),
         }
+        # Acting is a (num_envs, obs_dim) forward per step: one thread does it as fast as two,
+        # and idle torch threads would spin on the core the env workers need (``torch_threads``).
+        # Not in the unsupervised phase, whose k-NN entropy reward is a large product per step.
+        single = p.device.type == "cpu" and not unsupervised
+        with torch_threads(1) if single else contextlib.nullcontext():
+            obs, clean = self._collect_steps(out, obs, horizon, unsupervised)
+        # rows not ended by a truncation bootstrap from the next row's value (the last row
+        # from the value of the obs after the rollout; a terminated row's is ignored by GAE)
+        following = np.concatenate([out["values"][1:], p.agent.value(p.obs_normalizer(obs))[None]], axis=0)
+        keep = out["truncated"]
+        out["next_values"] = np.where(keep, out["next_values"], following)
+        return out, obs, clean
+
+    def _collect_steps(self, out: dict[str, np.ndarray], obs: np.ndarray, horizon: int, unsupervised: bool) -> tuple[np.ndarray, bool]:
+        """Fill ``out``'s rows by stepping the envs ``horizon`` times from ``obs``; returns the obs
+        after the last step and whether every env is at an episode start."""
+        p, s = self.parts, self.state
+        n = obs.shape[0]
         clean = False
         for t in range(horizon):
             p.obs_normalizer.update(obs)
@@ -306,12 +345,7 @@ class PrefPPOLoop:
             self.emit("step", s, {})
             obs = self._reset(done, next_obs) if done.any() else next_obs
             clean = bool(done.all())
-        # rows not ended by a truncation bootstrap from the next row's value (the last row
-        # from the value of the obs after the rollout; a terminated row's is ignored by GAE)
-        following = np.concatenate([out["values"][1:], p.agent.value(p.obs_normalizer(obs))[None]], axis=0)
-        keep = out["truncated"]
-        out["next_values"] = np.where(keep, out["next_values"], following)
-        return out, obs, clean
+        return obs, clean
 
     def _entropy_reward(self, obs: np.ndarray) -> np.ndarray:
         """k-NN state entropy of each raw s_t among the phase's raw states, s_t added first."""

@@ -25,6 +25,7 @@ from reedrl.algorithms.prefppo import (
     PrefPPOLoop,
     PrefPPOState,
     make_vector_env,
+    resolve_vector_env,
 )
 from reedrl.algorithms.probe import PROBE_FILE, RewardProbe
 from reedrl.data.preferences import PreferenceDataset
@@ -455,12 +456,12 @@ def check_components(config: RunConfig) -> None:
         if pebble.teacher == HUMAN_TEACHER:
             from reedrl.human.teacher import check_human
 
-            check_human(config.task, config.algo, config.human, config.prefppo.vector_env)
+            check_human(config.task, config.algo, config.human, resolve_vector_env(config))
         else:
             if config.human.record:
                 from reedrl.human.teacher import check_states
 
-                check_states(config.task, config.algo, config.prefppo.vector_env, "human.record=true")
+                check_states(config.task, config.algo, resolve_vector_env(config), "human.record=true")
             make_teacher(
                 pebble.teacher,
                 segment_length=pebble.segment_length,
