@@ -9,8 +9,9 @@ Not a test: ``python benchmarks/ppo_loop.py`` (``--quick``: one rollout per figu
   (collection, GAE, the PPO update; PrefPPO: r_hat at collection, its sessions and REED's SPR
   epochs) from the loop's own events, over ``--rollouts`` rollouts of 32 envs x 500 steps after
   a warm-up of the two rollouts of the unsupervised phase (and PrefPPO's first session); each
-  measured PrefPPO rollout is followed by a session (K = one rollout); ``ppo/sharded`` is PPO
-  with ``prefppo.vector_env=sharded``.
+  measured PrefPPO rollout is followed by a session (K = one rollout); these use the default
+  ``prefppo.vector_env=auto`` (sharded at the benchmark's 2 threads), and ``ppo/sync`` is PPO
+  with ``prefppo.vector_env=sync``.
 
 Against Stable-Baselines3's PPO at the same settings: ``../shared/bench/sb3/side_by_side.sh --only
 ppo`` measures both sides in one invocation (run it on an idle machine; figures of different
@@ -64,7 +65,7 @@ def vector_env_rate(kind: str, steps: int) -> float:
     return rate
 
 
-def loop_rate(algo: str, aux: str, rollouts: int, vector_env: str = "sync") -> dict[str, float]:
+def loop_rate(algo: str, aux: str, rollouts: int, vector_env: str = "auto") -> dict[str, float]:
     """Env steps/s of the loop after its first (warm-up) rollout."""
     # Warm-up: the two rollouts of the unsupervised phase (walker's first complete episodes end at
     # 32k); then ``rollouts`` measured rollouts, each followed by a session (K = one rollout).
@@ -99,9 +100,9 @@ def main() -> None:
     for name in ("sync", "async", "sharded"):
         figures[f"vector_env/{name}"] = {"env_steps_per_s": vector_env_rate(name, 100 if args.quick else 300)}
         print(f"vector_env/{name:8s} {figures[f'vector_env/{name}']['env_steps_per_s']:8.0f} env steps/s (32 walker envs)")
-    for algo, aux, vector_env in (("ppo", "none", "sync"), ("ppo", "none", "sharded"), ("prefppo", "none", "sync"),
-                                  ("prefppo", "reed-contrastive", "sync")):
-        name = (algo if aux == "none" else f"{algo}+{aux}") + ("" if vector_env == "sync" else f"/{vector_env}")
+    for algo, aux, vector_env in (("ppo", "none", "auto"), ("ppo", "none", "sync"), ("prefppo", "none", "auto"),
+                                  ("prefppo", "reed-contrastive", "auto")):
+        name = (algo if aux == "none" else f"{algo}+{aux}") + ("" if vector_env == "auto" else f"/{vector_env}")
         figures[name] = loop_rate(algo, aux, rollouts, vector_env)
         print(f"{name:26s} {figures[name]['env_steps_per_s']:8.0f} env steps/s (whole loop, {rollouts} rollouts of 16k)")
     result = {"machine": machine(), "torch_threads": torch.get_num_threads(), "figures": figures,
