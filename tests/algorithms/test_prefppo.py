@@ -221,3 +221,11 @@ def test_rollouts_act_on_one_torch_thread_and_restore_the_run_s_count(tmp_path, 
     # the unsupervised phase (its k-NN reward is a large product per step) and evaluation act
     # with the run's threads
     assert seen["act"] == {1, 2} and after == 2
+
+
+def test_auto_vector_env_stays_sync_where_there_is_no_forkserver(monkeypatch):
+    import multiprocessing
+
+    monkeypatch.setattr(multiprocessing, "get_all_start_methods", lambda: ["spawn"])  # as on Windows
+    config = resolve_config("walker-walk", algo="prefppo", aux="none", overrides={"threads": 2})
+    assert resolve_vector_env(config) == "sync"

@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
+import multiprocessing
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -173,7 +174,8 @@ def resolve_vector_env(config: RunConfig) -> str:
     """``prefppo.vector_env`` with ``auto`` resolved: ``sharded`` for a simulator task (DMC,
     MetaWorld) when the run has 2+ torch threads (``threads``, or torch's default when unset),
     and needs no simulator states from the envs (a human teacher's clips or
-    ``human.record`` read them in this process); else ``sync``. A toy task's envs are too cheap
+    ``human.record`` read them in this process), on a platform with a forkserver (not Windows);
+    else ``sync``. A toy task's envs are too cheap
     to pay for a process hop per step; a one-thread run (a sweep's) keeps to its core."""
     choice = config.prefppo.vector_env
     if choice != "auto":
@@ -181,7 +183,9 @@ def resolve_vector_env(config: RunConfig) -> str:
     threads = config.threads if config.threads is not None else torch.get_num_threads()
     simulator = config.task.startswith(("dmc/", "metaworld/"))
     needs_states = config.pebble.teacher == HUMAN_TEACHER or config.human.record
-    sharded = simulator and threads >= 2 and not needs_states
+    # The workers start from a forkserver, which Windows lacks.
+    forkserver = "forkserver" in multiprocessing.get_all_start_methods()
+    sharded = simulator and threads >= 2 and not needs_states and forkserver
     return "sharded" if sharded else "sync"
 
 
