@@ -41,7 +41,10 @@ methods:
   # ~2.9M steps: 192k per run (12 rollouts of 32 envs x 500 steps). K = 16k (paper T4 20k, which
   # whole rollouts make 32k: only 6 sessions would fit, 30 of the 50 queries) so that the 10
   # sessions of M = 5 fit (32k .. 176k). Paper T3 PPO column otherwise; REED with the base's
-  # cpu-mini SPR settings.
+  # cpu-mini SPR settings. Measured since (2026-12-16, one thread per run, two runs side by side):
+  # PPO ~14 min, PrefPPO ~22 min and PrefPPO + contrastive REED ~35 min per run, so the 15 runs
+  # take ~2.9 h, not 120 min. 192k is kept: it is the shortest length whose sessions (at rollout
+  # boundaries, 16k steps apart after the 32k of the unsupervised phase) spend the 50 queries.
   ppo: {algo: ppo, overrides: {steps: 192000, eval_every: 32000}}
   prefppo: {algo: prefppo, overrides: {steps: 192000, eval_every: 32000, pebble.session_every: 16000}}
   prefppo-contrastive: {algo: prefppo, aux: reed-contrastive,
