@@ -173,10 +173,10 @@ class PrefPPOComponents:
 def resolve_vector_env(config: RunConfig) -> str:
     """``prefppo.vector_env`` with ``auto`` resolved: ``sharded`` for a simulator task (DMC,
     MetaWorld) when the run has 2+ torch threads (``threads``, or torch's default when unset),
-    and needs no simulator states from the envs (a human teacher's clips or
-    ``human.record`` read them in this process), on a platform with a forkserver (not Windows);
-    else ``sync``. A toy task's envs are too cheap
-    to pay for a process hop per step; a one-thread run (a sweep's) keeps to its core."""
+    needs no simulator states from the envs (a human teacher's clips or ``human.record`` read
+    them in this process) and the platform has a forkserver (not Windows); else ``sync``. A toy
+    task's envs are too cheap to pay for a process hop per step; a one-thread run (a sweep's)
+    keeps to its core."""
     choice = config.prefppo.vector_env
     if choice != "auto":
         return choice
