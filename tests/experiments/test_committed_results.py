@@ -1,6 +1,8 @@
 """The committed CPU-protocol reports (cpu-mini, cpu-mini-spr) regenerate, file for file, from
 the committed run logs."""
 
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -36,3 +38,20 @@ def test_cpu_protocol_tables_regenerate_identically(protocol, subdir, extra, tmp
         assert regenerated.is_file(), f"{path.name} was not regenerated"
         assert regenerated.read_text() == path.read_text(), f"{path} differs when regenerated from the committed runs"
     assert {p.name for p in committed_text_files(tmp_path)} == {p.name for p in expected}
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_committed_run_logs_are_not_git_ignored(protocol):
+    """The report script writes the logs under benchmarks/results/PROTOCOL/runs/; an ignore rule
+    that matches them (`runs/` once did) leaves new runs out of a commit, and a clone then fails
+    to regenerate the committed tables."""
+    if shutil.which("git") is None or not (REPO / ".git").exists():
+        pytest.skip("not a git checkout")
+    logs = sorted(str(p.relative_to(REPO)) for p in (REPO / RESULTS / protocol / "runs").rglob("*") if p.is_file())
+    if not logs:
+        pytest.skip(f"no committed {protocol} runs in this checkout")
+    # --no-index: test the ignore rules themselves, tracked files included.
+    ignored = subprocess.run(
+        ["git", "check-ignore", "--no-index", "--stdin"], cwd=REPO, input="\n".join(logs), capture_output=True, text=True
+    ).stdout.split()
+    assert ignored == [], f"{len(ignored)} run log(s) match an ignore rule, e.g. {ignored[:3]}"
