@@ -45,10 +45,15 @@ methods:
   # PPO ~14 min, PrefPPO ~22 min and PrefPPO + contrastive REED ~35 min per run, so the 15 runs
   # take ~2.9 h, not 120 min. 192k is kept: it is the shortest length whose sessions (at rollout
   # boundaries, 16k steps apart after the 32k of the unsupervised phase) spend the 50 queries.
-  ppo: {algo: ppo, overrides: {steps: 192000, eval_every: 32000}}
-  prefppo: {algo: prefppo, overrides: {steps: 192000, eval_every: 32000, pebble.session_every: 16000}}
+  # prefppo.vector_env: sync is what the default (auto) resolves to for one-thread runs; it is
+  # spelled out because these runs were started before auto became the default, and a sweep
+  # resumes a run only under the config it started with.
+  ppo: {algo: ppo, overrides: {steps: 192000, eval_every: 32000, prefppo.vector_env: sync}}
+  prefppo: {algo: prefppo, overrides: {steps: 192000, eval_every: 32000, pebble.session_every: 16000,
+                                       prefppo.vector_env: sync}}
   prefppo-contrastive: {algo: prefppo, aux: reed-contrastive,
-                        overrides: {steps: 192000, eval_every: 32000, pebble.session_every: 16000}}
+                        overrides: {steps: 192000, eval_every: 32000, pebble.session_every: 16000,
+                                    prefppo.vector_env: sync}}
 grid:                           # seed first: runs go seed by seed, so a partial sweep has whole seeds
   - seed: [0, 1, 2, 3, 4]
     task: [walker-walk]
