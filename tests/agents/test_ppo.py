@@ -362,7 +362,7 @@ def test_agent_needs_a_generator():
         ("ent_coef", -0.1), ("vf_coef", float("inf")), ("max_grad_norm", -1.0), ("adam_eps", 0),
         ("log_std_init", float("inf")),
         ("clip_decay", 1), ("use_sde", "yes"), ("truncation_as_terminal", None), ("normalize_advantage", 0),
-        ("sde_sample_freq", 0), ("sde_sample_freq", -2),
+        ("sde_sample_freq", 0), ("sde_sample_freq", -2), ("gradient", "manual"),
     ],
 )
 def test_bad_config_values_name_the_field(field, value):

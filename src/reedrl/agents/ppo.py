@@ -28,6 +28,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from reedrl.agents.ppo_grad import AnalyticPPOGradient
 from reedrl.errors import ConfigError
 from reedrl.nn import optim
 from reedrl.nn.ensemble import EnsembleLinear
@@ -44,6 +45,7 @@ POLICY_HEAD_GAIN = 0.01
 VALUE_HEAD_GAIN = 1.0
 
 Array = TypeVar("Array", np.ndarray, torch.Tensor)
+GRADIENTS = ("analytic", "autograd")
 
 
 # ======================================================================== config
@@ -105,6 +107,13 @@ class PPOConfig:
     observation (B-Pref's SB3 fork; BASELINES.md: off, truncations bootstrap as SB3 2.x)."""
     normalize_advantage: bool = True
     """Normalise advantages per minibatch, (A - mean) / (std + 1e-8) (B-Pref / SB3)."""
+    gradient: str = "analytic"
+    """How ``update`` computes the minibatch gradient: ``analytic``, the hand-written backward
+    pass of :mod:`reedrl.agents.ppo_grad` (about 1.4x faster per minibatch at the paper's sizes;
+    the diagonal Gaussian only, so with ``use_sde`` the update uses autograd), or ``autograd``,
+    the reference (``ppo_loss`` + ``backward``). The two are equal up to float rounding
+    (``tests/agents/test_ppo_grad.py``): an implementation choice of reedrl's, not a
+    hyper-parameter, so it has no paper or B-Pref source."""
 
     def __post_init__(self) -> None:
         for name in ("n_steps", "batch_size", "n_epochs", "unsuper_n_epochs", "hidden_units", "hidden_layers"):
@@ -132,6 +141,8 @@ class PPOConfig:
         freq = self.sde_sample_freq
         if not isinstance(freq, int) or isinstance(freq, bool) or not (freq >= 1 or freq == -1):
             raise ConfigError(f"ppo.sde_sample_freq must be a positive integer or -1, got {freq!r}")
+        if self.gradient not in GRADIENTS:
+            raise ConfigError(f"ppo.gradient must be one of {', '.join(GRADIENTS)}, got {self.gradient!r}")
 
     def clip_at(self, progress_remaining: float) -> float:
         """The clip for an update at ``progress_remaining`` (1 at the start of the run, 0 at the
@@ -513,6 +524,8 @@ class PPOAgent:
         self.policy = policy.to_empty(device=self.device)
         self.policy.reset_parameters(generator, c.log_std_init)
         self.optimizer = optim.adam(self.policy.parameters(), lr=c.learning_rate, eps=c.adam_eps)
+        # The fast path (ppo_grad), where it applies; None: ppo_loss + autograd.
+        self._analytic = AnalyticPPOGradient(self.policy) if c.gradient == "analytic" and not c.use_sde else None
         # gSDE state: one noise matrix per env, (n, hidden_units, act_dim), and the number of
         # stochastic ``act`` calls since the last draw point (an update or ``reset_noise``).
         self._sde_noise: torch.Tensor | None = None
@@ -613,7 +626,8 @@ class PPOAgent:
         """``epochs`` (default ``n_epochs``) passes over the flattened rollout in minibatches of
         ``batch_size`` (a fresh permutation from the generator each epoch; the last minibatch
         of a pass may be smaller, as SB3), one Adam step each after clipping the global grad
-        norm to ``max_grad_norm``. ``clip`` defaults to ``clip_range`` (the loop passes
+        norm to ``max_grad_norm``; the gradient by hand or by autograd as ``config.gradient``
+        says. ``clip`` defaults to ``clip_range`` (the loop passes
         ``config.clip_at(progress)`` for B-Pref's decay).
 
         Returns ``train/*`` metrics: loss terms, entropy, approx_kl and clip_fraction averaged
@@ -636,20 +650,22 @@ class PPOAgent:
         total: torch.Tensor | None = None
         minibatches = 0
         fields = ("obs", "raw_actions", "log_probs", "advantages", "returns")
+        coefs = {"vf_coef": c.vf_coef, "ent_coef": c.ent_coef, "normalize_advantage": c.normalize_advantage}
         for _ in range(epochs):
             order = torch.randperm(n, generator=self.generator, device=self.device)
             # One gather per field and epoch; each minibatch is then a contiguous slice (a view)
             # of the shuffled copy: the same samples as indexing ``order[start:end]`` each time.
             shuffled = [data[name][order] for name in fields]
             for start in range(0, n, c.batch_size):
-                obs, raw_actions, log_probs, advantages, returns = (x[start : start + c.batch_size] for x in shuffled)
-                loss, metrics = ppo_loss(
-                    self.policy, obs, raw_actions, log_probs, advantages, returns, clip,
-                    vf_coef=c.vf_coef, ent_coef=c.ent_coef, normalize_advantage=c.normalize_advantage,
-                )
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optim.clip_grad_norm_(params, c.max_grad_norm)
+                batch = (x[start : start + c.batch_size] for x in shuffled)
+                if self._analytic is not None:
+                    loss, metrics = self._analytic.loss_and_grad(*batch, clip, **coefs)
+                    self._analytic.clip_grad_norm_(c.max_grad_norm)
+                else:
+                    loss, metrics = ppo_loss(self.policy, *batch, clip, **coefs)
+                    self.optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    optim.clip_grad_norm_(params, c.max_grad_norm)
                 self.optimizer.step()
                 names = names or list(metrics)
                 stacked = torch.stack(list(metrics.values()))  # one add per minibatch, not one per metric
