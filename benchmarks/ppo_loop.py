@@ -131,16 +131,25 @@ def main() -> None:
     args.out = args.out or str(Path(__file__).parent / "results" / f"ppo_loop{'_' + args.only if args.only else ''}.json")
     rollouts = 1 if args.quick else args.rollouts
     figures: dict[str, dict[str, Any]] = {}
+
+    def write() -> None:  # after every figure: a run cut short keeps what it measured
+        result = {"machine": machine(), "torch_threads": torch.get_num_threads(), "figures": figures,
+                  "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(result, indent=2, sort_keys=True))
+
     if args.only != "loop":
         figures |= update_ms_per_minibatch(2 if args.quick else args.rounds, 2_048 if args.quick else 16_000)
         for gradient in ("analytic", "autograd"):
             print(f"update/{gradient:9s} {figures[f'update/{gradient}']['ms_per_minibatch']:8.2f} ms per minibatch "
                   f"(median of {len(figures[f'update/{gradient}']['rounds_ms'])} alternating rounds)")
         print(f"update/speedup   {figures['update/speedup']['ratio']:8.2f}x (autograd / analytic, same run)")
+        write()
     if args.only != "update":
         for name in ("sync", "async", "sharded"):
             figures[f"vector_env/{name}"] = {"env_steps_per_s": vector_env_rate(name, 100 if args.quick else 300)}
             print(f"vector_env/{name:8s} {figures[f'vector_env/{name}']['env_steps_per_s']:8.0f} env steps/s (32 walker envs)")
+            write()
         for algo, aux, vector_env, gradient in (
             ("ppo", "none", "auto", "analytic"), ("ppo", "none", "auto", "autograd"), ("ppo", "none", "sync", "analytic"),
             ("prefppo", "none", "auto", "analytic"), ("prefppo", "reed-contrastive", "auto", "analytic"),
@@ -149,10 +158,7 @@ def main() -> None:
                     + ("" if gradient == "analytic" else f"/{gradient}"))
             figures[name] = loop_rate(algo, aux, rollouts, vector_env, gradient)
             print(f"{name:26s} {figures[name]['env_steps_per_s']:8.0f} env steps/s (whole loop, {rollouts} rollouts of 16k)")
-    result = {"machine": machine(), "torch_threads": torch.get_num_threads(), "figures": figures,
-              "date": time.strftime("%Y-%m-%d %H:%M:%S")}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=2, sort_keys=True))
+            write()
     print(f"written: {args.out}")
 
 
