@@ -21,13 +21,6 @@ SMALL = PPOConfig(hidden_units=16, hidden_layers=2, batch_size=8, n_epochs=2, le
 SMALL_SDE = PPOConfig(hidden_units=16, hidden_layers=2, batch_size=8, n_epochs=2, learning_rate=1e-3, use_sde=True)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 
 def make_agent(seed: int = 0, config: PPOConfig = SMALL) -> PPOAgent:
     return PPOAgent(OBS, ACT, config, generator=torch.Generator().manual_seed(seed))

@@ -15,13 +15,6 @@ OBS, ACT = 5, 3
 CONFIG = PPOConfig(hidden_units=32, hidden_layers=3, batch_size=16, n_epochs=3, learning_rate=1e-3)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 
 def make_agent(config: PPOConfig = CONFIG, seed: int = 0) -> PPOAgent:
     agent = PPOAgent(OBS, ACT, config, generator=torch.Generator().manual_seed(seed))
