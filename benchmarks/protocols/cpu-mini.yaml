@@ -65,7 +65,7 @@ grid:                           # seed first: runs go seed by seed, so a partial
     method: [surf, mrn, reed-contrastive-surf-rune]
     feedback: [50]
     teacher: [oracle]
-  - seed: [0, 1, 2, 3, 4]       # PrefPPO (issue 11): not run yet
+  - seed: [0, 1, 2, 3, 4]       # PrefPPO (issue 11): all 15 runs in benchmarks/results/cpu-mini
     task: [walker-walk]
     method: [ppo, prefppo, prefppo-contrastive]
     feedback: [50]
