@@ -384,15 +384,20 @@ def reed_state_figures(record: Callable[..., None], reward_config: RewardModelCo
     record("relabel_1M_saf", seconds, 1_000_000 * saf_flops, transitions=1_000_000)
 
     # One REED epoch over 100k transitions at the paper's walker settings (Table 5: SGD, lr 1e-3,
-    # batch 12, contrastive): 80k training transitions -> 6667 SPR steps.
+    # batch 12, contrastive): 80k training transitions -> 6667 SPR steps. The default
+    # (hand-written step, reed.gradient=analytic) and the autograd reference, interleaved.
     reed_buffer = filled_buffer(100_000, rng)
-    hook = REEDHook(REEDConfig(epochs=1), "contrastive", saf, torch.Generator(device=device).manual_seed(1))
     context = SessionContext(0, 0, reed_buffer, saf, PreferenceDataset.in_memory(OBS_DIM, ACT_DIM, SEGMENT), rng)
-    seconds = seconds_per_call(lambda: hook.before_reward_update(context), device, min_time, rounds=1)
+    hooks = [REEDHook(REEDConfig(epochs=1, gradient=gradient), "contrastive", saf, torch.Generator(device=device).manual_seed(1))
+             for gradient in ("analytic", "autograd")]
+    analytic, autograd = interleaved_best_seconds([lambda h=h: h.before_reward_update(context) for h in hooks], device, rounds=2)
     # per SPR step (batch 12): trunk fwd+bwd on s_t (3x), state encoder fwd on s_{t+1}, small heads
     spr_step = 3 * 12 * saf_flops
-    record("reed_epoch_100k_walker", seconds, 80_000 / 12 * spr_step, transitions=100_000, batch=12,
-           note="paper walker REED settings; FLOPs approximate (trunk and encoders, heads ignored)")
+    note = "paper walker REED settings; FLOPs approximate (trunk and encoders, heads ignored)"
+    record("reed_epoch_100k_walker", analytic, 80_000 / 12 * spr_step, transitions=100_000, batch=12, gradient="analytic",
+           speedup_vs_autograd=autograd / analytic, note=note)
+    record("reed_epoch_100k_walker_autograd", autograd, 80_000 / 12 * spr_step, transitions=100_000, batch=12,
+           gradient="autograd", note=note)
 
 
 def reed_image_figures(record: Callable[..., None], reward_config: RewardModelConfig, device: torch.device,

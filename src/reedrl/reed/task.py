@@ -34,7 +34,9 @@ from reedrl.reed.image_aug import ImageAugTask
 from reedrl.reed.losses import contrastive_loss, distillation_loss, top1_accuracy
 from reedrl.reed.sources import BatchSource, held_out
 from reedrl.reed.spr import HOLDOUT_EVAL_LIMIT, SPRTask
+from reedrl.reed.spr_grad import AnalyticSPRStep
 from reedrl.rewards import RewardEnsemble
+from reedrl.rewards.ensemble import row_shards
 from reedrl.rewards.saf import SAFRewardNetwork
 
 __all__ = ["HOLDOUT_EVAL_LIMIT", "TASKS", "AuxiliaryTask", "REEDHook"]
@@ -99,6 +101,10 @@ class REEDHook(LoopHook):
             self.optimizer: torch.optim.Optimizer = optim.sgd(params, lr=config.lr)
         else:
             self.optimizer = optim.adam(params, lr=config.lr)
+        # The hand-written step where it applies (state SPR); None: autograd (the reference).
+        self.analytic: AnalyticSPRStep | None = None
+        if config.gradient == "analytic":
+            self.analytic = AnalyticSPRStep.create(network, self.heads, objective, config.temperature, self.optimizer)
         self.updates = 0
 
     def _loss(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -136,11 +142,15 @@ class REEDHook(LoopHook):
             epoch_steps = 0
             # A batch of one cannot be contrasted: a trailing batch smaller than 2 is dropped.
             for start in range(0, len(train) - 1, cfg.batch_size):
-                pred, target = task.forward(self.network, source.batch(epoch, start, start + cfg.batch_size))
-                loss = self._loss(pred, target)
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                self.optimizer.step()
+                batch = source.batch(epoch, start, start + cfg.batch_size)
+                if self.analytic is not None and row_shards(self.network.num_members, len(batch[0]), self.device) == 1:
+                    loss = self.analytic.step(*batch)
+                else:  # the reference (and batches large enough for the sharded trunk)
+                    pred, target = task.forward(self.network, batch)
+                    loss = self._loss(pred, target)
+                    self.optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    self.optimizer.step()
                 epoch_loss += loss.detach()
                 epoch_steps += 1
             if epoch_steps:
