@@ -28,7 +28,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from reedrl.agents.ppo_grad import AnalyticPPOGradient
+from reedrl.agents.ppo_grad import AnalyticPPOGradient, minibatch_metrics, normalized_advantages
 from reedrl.errors import ConfigError
 from reedrl.nn import optim
 from reedrl.nn.ensemble import EnsembleLinear
@@ -464,26 +464,14 @@ def ppo_loss(
     ``PPO.train``, no value clipping) and detached metrics; ``obs`` ``(B, obs_dim)``,
     ``raw_actions`` ``(B, act_dim)``, the rest ``(B,)``."""
     log_prob, entropy, value = policy.evaluate(obs, raw_actions)
-    # SB3 skips normalisation for a single-sample minibatch, whose std is undefined.
-    if normalize_advantage and advantages.numel() > 1:
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    advantages = normalized_advantages(advantages, normalize_advantage)
     policy_loss = clipped_surrogate(log_prob, old_log_probs, advantages, clip)
     value_loss = F.mse_loss(value, returns)
     mean_entropy = entropy.mean()
     loss = policy_loss + vf_coef * value_loss - ent_coef * mean_entropy
     with torch.no_grad():
         log_ratio = log_prob - old_log_probs
-        ratio = log_ratio.exp()
-        metrics = {
-            "train/loss": loss.detach(),
-            "train/policy_loss": policy_loss.detach(),
-            "train/value_loss": value_loss.detach(),
-            "train/entropy": mean_entropy.detach(),
-            # SB3 2.x's low-variance estimator of KL(old || new), (rho - 1) - log rho, always
-            # >= 0; B-Pref's older fork logs mean(old - new) instead.
-            "train/approx_kl": ((ratio - 1) - log_ratio).mean(),
-            "train/clip_fraction": ((ratio - 1).abs() > clip).float().mean(),
-        }
+        metrics = minibatch_metrics(loss, policy_loss, value_loss, mean_entropy, log_ratio, log_ratio.exp(), clip)
     return loss, metrics
 
 

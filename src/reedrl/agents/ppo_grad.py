@@ -39,6 +39,37 @@ if TYPE_CHECKING:
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
+def normalized_advantages(advantages: torch.Tensor, normalize: bool) -> torch.Tensor:
+    """The minibatch's advantages, standardised when ``normalize`` (SB3 ``normalize_advantage``);
+    SB3 skips a single-sample minibatch, whose std is undefined."""
+    if normalize and advantages.numel() > 1:
+        return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    return advantages
+
+
+def minibatch_metrics(
+    loss: torch.Tensor,
+    policy_loss: torch.Tensor,
+    value_loss: torch.Tensor,
+    entropy: torch.Tensor,
+    log_ratio: torch.Tensor,
+    ratio: torch.Tensor,
+    clip: float,
+) -> dict[str, torch.Tensor]:
+    """A PPO minibatch's logged metrics, detached (both gradients log the same six)."""
+    with torch.no_grad():
+        return {
+            "train/loss": loss.detach(),
+            "train/policy_loss": policy_loss.detach(),
+            "train/value_loss": value_loss.detach(),
+            "train/entropy": entropy.detach(),
+            # SB3 2.x's low-variance estimator of KL(old || new), (rho - 1) - log rho, always
+            # >= 0; B-Pref's older fork logs mean(old - new) instead.
+            "train/approx_kl": ((ratio - 1) - log_ratio).mean(),
+            "train/clip_fraction": ((ratio - 1).abs() > clip).float().mean(),
+        }
+
+
 class AnalyticPPOGradient:
     """Loss, metrics and gradient of one PPO minibatch for ``policy`` (diagonal Gaussian).
 
@@ -97,9 +128,7 @@ class AnalyticPPOGradient:
         z_squared = z.square()
         log_std_sum = log_std.sum()
         log_prob = z_squared.sum(-1).mul_(-0.5).sub_(log_std_sum + act_dim * _HALF_LOG_2PI)
-        # SB3 skips normalisation for a single-sample minibatch, whose std is undefined.
-        if normalize_advantage and advantages.numel() > 1:
-            advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        advantages = normalized_advantages(advantages, normalize_advantage)
         log_ratio = log_prob - old_log_probs
         ratio = log_ratio.exp()
         unclipped = ratio * advantages
@@ -131,15 +160,7 @@ class AnalyticPPOGradient:
             if index:
                 grad_out = torch.bmm(grad_pre, layer.weight.transpose(1, 2))
 
-        metrics = {
-            "train/loss": loss,
-            "train/policy_loss": policy_loss,
-            "train/value_loss": value_loss,
-            "train/entropy": entropy,
-            "train/approx_kl": ((ratio - 1) - log_ratio).mean(),
-            "train/clip_fraction": ((ratio - 1).abs() > clip).float().mean(),
-        }
-        return loss, metrics
+        return loss, minibatch_metrics(loss, policy_loss, value_loss, entropy, log_ratio, ratio, clip)
 
     @torch.no_grad()
     def clip_grad_norm_(self, max_norm: float) -> torch.Tensor:
