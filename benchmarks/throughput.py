@@ -467,6 +467,10 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     surf = SURFConfig(reward_update=1000)
     stored = surf.stored_length(SEGMENT)
     trainer = SURFRewardTrainer(ensemble, reward_config, surf, SEGMENT, np.random.default_rng(0))
+    # The same iteration in one pass over the whole batch (micro-batches of all 640 pairs): the
+    # default's ratio to it is measured in the same interleaved rounds.
+    whole_config = replace(reward_config, micro_batch_size=128 * surf.mu)
+    whole_batch = SURFRewardTrainer(ensemble, whole_config, surf, SEGMENT, np.random.default_rng(0))
 
     def pairs(count: int) -> tuple[torch.Tensor, torch.Tensor]:
         obs = rng.standard_normal((2 * count, stored, OBS_DIM), dtype=np.float32)
@@ -484,8 +488,9 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     bt = PreferenceRewardTrainer(ensemble, reward_config, rng=np.random.default_rng(0))
     bilevel = BilevelUpdate(MRNConfig(num_meta_steps=1000), PebbleConfig(), sac, ensemble, bt, preferences)
     buffer = filled_buffer(100_000, rng)
-    sac_seconds, surf_seconds, bilevel_seconds, relabel = interleaved_best_seconds([
+    sac_seconds, surf_seconds, surf_whole_seconds, bilevel_seconds, relabel = interleaved_best_seconds([
         lambda: agent.update(batch, 0, return_metrics=False), lambda: trainer.iteration(labelled, targets, pool),
+        lambda: whole_batch.iteration(labelled, targets, pool),
         lambda: bilevel.update(agent, batch), lambda: buffer.relabel(ensemble.predict),
     ], device, rounds=2 if min_time < 2 else 4)
     run_sac_seconds = 500_000 * sac_seconds
@@ -495,7 +500,11 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     surf_total = iterations * surf_seconds
     record("surf_iteration_walker", surf_seconds, rows * reward_flops_per_transition(reward_config, forward_only=False),
            labelled_batch=128, unlabelled_batch=512, stored_steps=stored, run_iterations=iterations, run_seconds=surf_total,
-           share_of_run_pct=100.0 * surf_total / (surf_total + run_sac_seconds), sac_update_seconds=sac_seconds)
+           share_of_run_pct=100.0 * surf_total / (surf_total + run_sac_seconds), sac_update_seconds=sac_seconds,
+           micro_batch_pairs=trainer._micro_batches(640)[0].stop, speedup_vs_whole_batch=surf_whole_seconds / surf_seconds)
+    record("surf_iteration_walker_whole_batch", surf_whole_seconds,
+           rows * reward_flops_per_transition(reward_config, forward_only=False), labelled_batch=128, unlabelled_batch=512,
+           stored_steps=stored, micro_batch_pairs=640)
     meta_steps = len(range(11_000, 190_001, 1000))
     mrn_total = meta_steps * (bilevel_seconds + relabel)
     record("mrn_bilevel_walker", bilevel_seconds, 0.0, batch=512, outer_pairs=50, cost_vs_sac_update=bilevel_seconds / sac_seconds,

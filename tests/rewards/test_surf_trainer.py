@@ -2,6 +2,8 @@
 labelled batch of 128 (not M), its own pseudo-labels masking the unlabelled loss, and an exact
 continuation after its state is restored."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -100,3 +102,25 @@ def test_segments_of_the_wrong_length_and_bad_labels_are_refused() -> None:
         trainer().train(obs_1[:, :L], act_1[:, :L], obs_2[:, :L], act_2[:, :L], labels)
     with pytest.raises(ConfigError, match="labels"):
         trainer().train(obs_1, act_1, obs_2, act_2, np.full(10, np.nan, np.float32))
+
+
+@pytest.mark.parametrize("micro", [1, 8, 37])
+def test_micro_batches_give_the_whole_batch_update(micro: int) -> None:
+    """Pairs per forward/backward (reward.micro_batch_size) are engineering only: the same
+    draws, losses, kept shares and parameters as one pass over the whole batch (up to float
+    summation order), with a labelled batch (40) and an unlabelled one (80 x mu) that the
+    micro-batch does not divide."""
+    results = []
+    for size in (micro, 10_000):
+        surf = trainer(seed=4, labelled_batch=40, mu=2, tau=0.55)
+        surf.config = dataclasses.replace(surf.config, micro_batch_size=size)
+        metrics = surf.train(*pairs(60, 9), unlabelled=pairs(200, 10)[:4])
+        results.append((metrics, [p.detach().clone() for p in surf.ensemble.parameters()], surf.rng.integers(1 << 30)))
+    (micro_metrics, micro_params, micro_draw), (whole_metrics, whole_params, whole_draw) = results
+    assert micro_draw == whole_draw  # the crop and shuffle draws did not change
+    assert micro_metrics.keys() == whole_metrics.keys()
+    for key, value in whole_metrics.items():
+        assert micro_metrics[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
+    assert 0.0 < whole_metrics["surf/pseudo_kept"] < 1.0  # both masked and kept pairs
+    for p, q in zip(micro_params, whole_params, strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)

@@ -28,6 +28,7 @@ from reedrl.nn import optim
 from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.losses import preference_accuracy_counts
 from reedrl.rewards.surf import SURFConfig, pseudo_labels, temporal_crop_masks, unlabelled_loss
+from reedrl.rewards.trainer import CPU_MICRO_BATCH
 from reedrl.utils.rng import require_generator
 
 SegmentArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -130,24 +131,53 @@ class SURFRewardTrainer:
         unlabelled loss, kept share]`` (losses summed over members), no host sync."""
         surf = self.surf
         num_pairs = targets.shape[0]
+        device = targets.device
+        # The draws in the reference order (labelled indices, their crops, unlabelled indices,
+        # their crops) before any forward pass, so micro-batching cannot change them.
         index = self._next_indices("labelled", num_pairs, min(surf.labelled_batch, num_pairs))  # (E, b)
-        logits, _ = self._cropped_logits(labelled, index)
-        sup_target = targets[torch.from_numpy(index).to(targets.device)]  # (E, b)
-        # The supervised CE against [y, 1 - y] (0.5 = equal) is the masked loss with every pair kept.
-        sup = unlabelled_loss(logits, sup_target, torch.ones_like(sup_target, dtype=torch.bool), 1.0)
-        loss, unsup, kept = sup, torch.zeros((), device=targets.device), torch.zeros((), device=targets.device)
+        masks = self._crop_masks(index, device)
         if pool is not None:
             size = pool[0].shape[1]
-            u_logits, (u_r1, u_r2) = self._cropped_logits(pool, self._next_indices("unlabelled", size, min(surf.labelled_batch * surf.mu, size)))
-            # Member e's own pseudo-labels from its per-step rewards on the un-augmented centre.
-            pseudo, keep = pseudo_labels(u_r1, u_r2, surf.window, surf.tau)
-            unsup = unlabelled_loss(u_logits, pseudo, keep, surf.lambda_u)
-            loss = loss + unsup
-            kept = keep.float().mean()
+            u_index = self._next_indices("unlabelled", size, min(surf.labelled_batch * surf.mu, size))
+            u_masks = self._crop_masks(u_index, device)
+        sup_target = targets[torch.from_numpy(index).to(device)]  # (E, b)
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        sup = torch.zeros((), device=device)
+        unsup, kept = torch.zeros((), device=device), torch.zeros((), device=device)
+        for chunk in self._micro_batches(index.shape[1]):
+            logits, _ = self._cropped_logits(labelled, index[:, chunk], tuple(m[:, chunk] for m in masks))
+            # The supervised CE against [y, 1 - y] (0.5 = equal) is the masked loss with every pair kept.
+            target = sup_target[:, chunk]
+            loss = unlabelled_loss(logits, target, torch.ones_like(target, dtype=torch.bool), 1.0)
+            # Each micro-batch's per-member mean, re-weighted to its share of the batch.
+            share = (chunk.stop - chunk.start) / index.shape[1]
+            (loss * share).backward()
+            sup += loss.detach() * share
+        if pool is not None:
+            for chunk in self._micro_batches(u_index.shape[1]):
+                u_logits, (u_r1, u_r2) = self._cropped_logits(pool, u_index[:, chunk], tuple(m[:, chunk] for m in u_masks))
+                # Member e's own pseudo-labels from its per-step rewards on the un-augmented centre.
+                pseudo, keep = pseudo_labels(u_r1, u_r2, surf.window, surf.tau)
+                loss = unlabelled_loss(u_logits, pseudo, keep, surf.lambda_u)
+                share = (chunk.stop - chunk.start) / u_index.shape[1]
+                (loss * share).backward()
+                unsup += loss.detach() * share
+                kept += keep.float().mean() * share
         self.optimizer.step()
-        return torch.stack([sup.detach(), unsup.detach(), kept])
+        return torch.stack([sup, unsup, kept])
+
+    def _micro_batches(self, batch: int) -> list[slice]:
+        """Pairs per forward/backward (``reward.micro_batch_size``; 8 on CPU, as the BT trainer:
+        the activations of a 640-pair batch of 60-step segments leave every cache)."""
+        device = self.ensemble.device
+        micro = self.config.micro_batch_size or (CPU_MICRO_BATCH if device.type == "cpu" else batch)
+        return [slice(start, min(start + micro, batch)) for start in range(0, batch, max(micro, 1))]
+
+    def _crop_masks(self, index: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fresh crops for the pairs ``index`` ``(E, b)``: float masks ``(E, b, S)`` of each side."""
+        members, batch = index.shape
+        mask_1, mask_2 = temporal_crop_masks(members * batch, self.stored_length, self.segment_length, self.surf.crop_range, self.rng)
+        return tuple(torch.from_numpy(m.reshape(members, batch, -1)).to(device, torch.float32) for m in (mask_1, mask_2))  # type: ignore[return-value]
 
     # ------------------------------------------------------------------ pieces
     def _device_pairs(self, obs_1: np.ndarray, act_1: np.ndarray, obs_2: np.ndarray, act_2: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -181,10 +211,10 @@ class SURFRewardTrainer:
         return order[:, start : start + batch]
 
     def _cropped_logits(
-        self, pairs: tuple[torch.Tensor, torch.Tensor], index: np.ndarray
+        self, pairs: tuple[torch.Tensor, torch.Tensor], index: np.ndarray, masks: tuple[torch.Tensor, torch.Tensor]
     ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """Member e's per-step rewards on its pairs ``index[e]`` and the cropped sums:
-        logits ``(E, b, 2)`` and per-step rewards ``(E, b, S)`` of each side."""
+        """Member e's per-step rewards on its pairs ``index[e]`` and the sums under their crop
+        ``masks`` ``(E, b, S)``: logits ``(E, b, 2)`` and per-step rewards ``(E, b, S)`` of each side."""
         obs, act = pairs
         members, batch = index.shape
         stored = self.stored_length
@@ -195,11 +225,8 @@ class SURFRewardTrainer:
             seg_obs.reshape(members, 2 * batch * stored, *seg_obs.shape[3:]),
             seg_act.reshape(members, 2 * batch * stored, -1),
         ).reshape(members, 2 * batch, stored)
-        mask_1, mask_2 = temporal_crop_masks(members * batch, stored, self.segment_length, self.surf.crop_range, self.rng)
-        mask_1 = torch.from_numpy(mask_1.reshape(members, batch, stored)).to(step_rewards)
-        mask_2 = torch.from_numpy(mask_2.reshape(members, batch, stored)).to(step_rewards)
         r1, r2 = step_rewards[:, :batch], step_rewards[:, batch:]
-        logits = torch.stack([(r1 * mask_1).sum(-1), (r2 * mask_2).sum(-1)], dim=-1)
+        logits = torch.stack([(r1 * masks[0]).sum(-1), (r2 * masks[1]).sum(-1)], dim=-1)
         return logits, (r1, r2)
 
     @torch.no_grad()
