@@ -109,6 +109,27 @@ def test_reed_epoch_lowers_its_loss_on_cuda(objective):
     assert last[key] < first[key], (first, last)
 
 
+@pytest.mark.parametrize("objective", ["distillation", "contrastive"])
+@pytest.mark.parametrize("optimizer", ["sgd", "adam"])
+def test_hand_written_spr_step_on_cuda_matches_cpu(objective, optimizer):
+    """reed.gradient=analytic (the default) on the GPU: the same losses and weights as on the CPU."""
+    config = RewardModelConfig(network="saf", hidden_units=64)
+    hooks = []
+    for model in twin(OBS, config):
+        hook = REEDHook(REEDConfig(optimizer=optimizer), objective, model, torch.Generator(device=model.device).manual_seed(1))
+        assert hook.analytic is not None
+        hooks.append(hook)
+    hooks[1].heads.load_state_dict(hooks[0].heads.state_dict())
+    generator = torch.Generator().manual_seed(2)
+    for _ in range(5):
+        batch = (torch.randn(12, OBS, generator=generator), torch.rand(12, ACT, generator=generator) * 2 - 1,
+                 torch.randn(12, OBS, generator=generator))
+        losses = [float(hook.analytic.step(*(x.to(hook.device) for x in batch))) for hook in hooks]
+        assert losses[1] == pytest.approx(losses[0], rel=1e-4, abs=1e-4)
+    for cpu_param, gpu_param in zip(hooks[0].network.parameters(), hooks[1].network.parameters(), strict=True):
+        torch.testing.assert_close(gpu_param.cpu(), cpu_param, rtol=1e-3, atol=1e-4)
+
+
 def test_cli_run_on_cuda_trains_and_resumes_after_sigkill(tmp_path):
     run = tmp_path / "gpu"
     args = ["train", "toy/point-reach", "--algo", "pebble", "--aux", "reed-contrastive", "--device", str(CUDA),
