@@ -61,8 +61,8 @@ class REEDConfig:
     augmentations of the frame (SimSiam's usual two views)."""
     gradient: str = "analytic"
     """How an SPR step computes its gradient on state observations: ``analytic``, the
-    hand-written step of :mod:`reedrl.reed.spr_grad` (about 1.9x faster at the paper's batch of
-    12; with plain SGD the update is applied in place), or ``autograd``, the reference. An
+    hand-written step of :mod:`reedrl.reed.spr_grad` (an epoch at the paper's batch of 12 runs
+    1.6-1.7x faster; with plain SGD the update is applied in place), or ``autograd``, the reference. An
     implementation choice, not a hyper-parameter: the two agree up to float rounding. Frames
     and the image-augmentation task always use autograd."""
 
