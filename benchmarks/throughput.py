@@ -455,6 +455,7 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     from reedrl.data.preferences import PreferenceDataset
     from reedrl.data.segments import Segments
     from reedrl.rewards.surf import SURFConfig
+    from reedrl.rewards.trainer import micro_batch_pairs
     from reedrl.rewards.trainers import SURFRewardTrainer
 
     generator = torch.Generator(device=device)
@@ -501,7 +502,7 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     record("surf_iteration_walker", surf_seconds, rows * reward_flops_per_transition(reward_config, forward_only=False),
            labelled_batch=128, unlabelled_batch=512, stored_steps=stored, run_iterations=iterations, run_seconds=surf_total,
            share_of_run_pct=100.0 * surf_total / (surf_total + run_sac_seconds), sac_update_seconds=sac_seconds,
-           micro_batch_pairs=trainer._micro_batches(640)[0].stop, speedup_vs_whole_batch=surf_whole_seconds / surf_seconds)
+           micro_batch_pairs=micro_batch_pairs(reward_config, device, 640), speedup_vs_whole_batch=surf_whole_seconds / surf_seconds)
     record("surf_iteration_walker_whole_batch", surf_whole_seconds,
            rows * reward_flops_per_transition(reward_config, forward_only=False), labelled_batch=128, unlabelled_batch=512,
            stored_steps=stored, micro_batch_pairs=640)

@@ -19,6 +19,12 @@ CPU_MICRO_BATCH = 8
 about 30% slower (tests/rewards/bench_trainer.py)."""
 
 
+def micro_batch_pairs(config: RewardModelConfig, device: torch.device, batch: int) -> int:
+    """Pairs per forward/backward inside one step of ``batch`` pairs: ``config.micro_batch_size``,
+    else :data:`CPU_MICRO_BATCH` on CPU and the whole batch on accelerators."""
+    return max(1, min(config.micro_batch_size or (CPU_MICRO_BATCH if device.type == "cpu" else batch), batch))
+
+
 class PreferenceRewardTrainer:
     """Trains every member on its own shuffle of the pairs with one Adam optimiser.
 
@@ -74,10 +80,7 @@ class PreferenceRewardTrainer:
         num_members = self.ensemble.num_members
         batch = min(batch, num_pairs)
         device = self.ensemble.device
-        micro = min(
-            self.config.micro_batch_size or (CPU_MICRO_BATCH if device.type == "cpu" else batch),
-            batch,
-        )
+        micro = micro_batch_pairs(self.config, device, batch)
 
         self.ensemble.train()
         epochs, loss_value, accuracy = 0, float("nan"), float("nan")

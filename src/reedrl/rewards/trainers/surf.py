@@ -28,7 +28,7 @@ from reedrl.nn import optim
 from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.losses import preference_accuracy_counts
 from reedrl.rewards.surf import SURFConfig, pseudo_labels, temporal_crop_masks, unlabelled_loss
-from reedrl.rewards.trainer import CPU_MICRO_BATCH
+from reedrl.rewards.trainer import micro_batch_pairs
 from reedrl.utils.rng import require_generator
 
 SegmentArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -142,36 +142,45 @@ class SURFRewardTrainer:
             u_masks = self._crop_masks(u_index, device)
         sup_target = targets[torch.from_numpy(index).to(device)]  # (E, b)
         self.optimizer.zero_grad(set_to_none=True)
-        sup = torch.zeros((), device=device)
+        # The supervised CE against [y, 1 - y] (0.5 = equal) is the masked loss with every pair kept.
+        sup, _ = self._accumulate(labelled, index, masks, sup_target)
         unsup, kept = torch.zeros((), device=device), torch.zeros((), device=device)
-        for chunk in self._micro_batches(index.shape[1]):
-            logits, _ = self._cropped_logits(labelled, index[:, chunk], tuple(m[:, chunk] for m in masks))
-            # The supervised CE against [y, 1 - y] (0.5 = equal) is the masked loss with every pair kept.
-            target = sup_target[:, chunk]
-            loss = unlabelled_loss(logits, target, torch.ones_like(target, dtype=torch.bool), 1.0)
-            # Each micro-batch's per-member mean, re-weighted to its share of the batch.
-            share = (chunk.stop - chunk.start) / index.shape[1]
-            (loss * share).backward()
-            sup += loss.detach() * share
         if pool is not None:
-            for chunk in self._micro_batches(u_index.shape[1]):
-                u_logits, (u_r1, u_r2) = self._cropped_logits(pool, u_index[:, chunk], tuple(m[:, chunk] for m in u_masks))
-                # Member e's own pseudo-labels from its per-step rewards on the un-augmented centre.
-                pseudo, keep = pseudo_labels(u_r1, u_r2, surf.window, surf.tau)
-                loss = unlabelled_loss(u_logits, pseudo, keep, surf.lambda_u)
-                share = (chunk.stop - chunk.start) / u_index.shape[1]
-                (loss * share).backward()
-                unsup += loss.detach() * share
-                kept += keep.float().mean() * share
+            unsup, kept = self._accumulate(pool, u_index, u_masks, None)
         self.optimizer.step()
         return torch.stack([sup, unsup, kept])
 
-    def _micro_batches(self, batch: int) -> list[slice]:
-        """Pairs per forward/backward (``reward.micro_batch_size``; 8 on CPU, as the BT trainer:
-        the activations of a 640-pair batch of 60-step segments leave every cache)."""
-        device = self.ensemble.device
-        micro = self.config.micro_batch_size or (CPU_MICRO_BATCH if device.type == "cpu" else batch)
-        return [slice(start, min(start + micro, batch)) for start in range(0, batch, max(micro, 1))]
+    def _accumulate(
+        self,
+        pairs: tuple[torch.Tensor, torch.Tensor],
+        index: np.ndarray,
+        masks: tuple[torch.Tensor, torch.Tensor],
+        targets: torch.Tensor | None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Backward of the masked CE on the cropped pairs ``index`` ``(E, b)``, in micro-batches
+        (``reward.micro_batch_size`` pairs; 8 on CPU, as the BT trainer: the activations of a
+        640-pair batch of 60-step segments leave every cache) whose per-member means are
+        re-weighted to their share of the batch. ``targets`` ``(E, b)``: labels, every pair kept,
+        weight 1; None: member e's own pseudo-labels from its per-step rewards on the
+        un-augmented centre, kept at ``max p >= tau``, weight ``lambda_u``. Returns the detached
+        loss and kept share."""
+        surf, batch = self.surf, index.shape[1]
+        loss_sum, kept_sum = torch.zeros((), device=masks[0].device), torch.zeros((), device=masks[0].device)
+        micro = micro_batch_pairs(self.config, self.ensemble.device, batch)
+        for start in range(0, batch, micro):
+            chunk = slice(start, min(start + micro, batch))
+            logits, (r1, r2) = self._cropped_logits(pairs, index[:, chunk], (masks[0][:, chunk], masks[1][:, chunk]))
+            if targets is not None:
+                labels, weight = targets[:, chunk], 1.0
+                keep = torch.ones_like(labels, dtype=torch.bool)
+            else:
+                (labels, keep), weight = pseudo_labels(r1, r2, surf.window, surf.tau), surf.lambda_u
+            loss = unlabelled_loss(logits, labels, keep, weight)
+            share = (chunk.stop - chunk.start) / batch
+            (loss * share).backward()
+            loss_sum += loss.detach() * share
+            kept_sum += keep.float().mean() * share
+        return loss_sum, kept_sum
 
     def _crop_masks(self, index: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
         """Fresh crops for the pairs ``index`` ``(E, b)``: float masks ``(E, b, S)`` of each side."""
