@@ -393,6 +393,12 @@ def test_cli_report(runs_dir, tmp_path):
     (tmp_path / "empty").mkdir()
     result = run_cli("report", str(tmp_path / "empty"), timeout=120)
     assert result.returncode == 2 and "no reedrl runs under" in result.stderr
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    result = run_cli("report", str(runs_dir), "--out", str(blocker / "report"), timeout=120)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert lines[0].startswith(f"reedrl: error: --out {blocker / 'report'}: cannot create the report folder"), lines
 
 
 def test_seeds_with_different_configs_are_noted_and_the_default_teacher_is_the_most_common(tmp_path):

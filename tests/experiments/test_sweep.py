@@ -272,3 +272,15 @@ def test_a_list_of_grids_is_their_union_with_shared_runs_kept_once(tmp_path):
         spec(grid=[dmc, {**dmc, "colour": ["red"]}])
     with pytest.raises(ConfigError, match="empty list"):
         spec(grid=[])
+
+
+def test_an_out_folder_that_cannot_be_created_is_one_line_exit_2(tmp_path, capsys):
+    data = copy.deepcopy(SPEC)
+    data["grid"] = grid(method=["sac"], feedback=None, teacher=None)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    out = blocker / "sweep-out"
+    assert main(["sweep", str(write_spec(tmp_path, data)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"reedrl: error: --out {out}: cannot create the sweep folder"), err
+    assert blocker.read_text() == "not a folder"

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reedrl.errors import ReportError
 from reedrl.experiments.report import (
     MISSING_REFERENCE_PREFIX,
     PPO_REFERENCE_METHOD,
@@ -262,7 +263,10 @@ def provenance_lines(report: Report) -> list[str]:
 def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
     """Write every table (Markdown, CSV, LaTeX), the figures and ``report.md`` into ``out``."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a parent that is a file, read-only, ...
+        raise ReportError(f"--out {out}: cannot create the report folder there ({exc.strerror or exc})") from None
     written = _write_table(report.main, out, "normalized_returns")
     if report.main_prefppo is not None:
         written += _write_table(report.main_prefppo, out, "normalized_returns_prefppo")

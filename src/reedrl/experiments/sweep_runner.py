@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from reedrl.errors import ConfigError
+from reedrl.errors import ConfigError, RunDirectoryError
 from reedrl.experiments.sweep import (
     LOG_DIR,
     SUMMARY_FILE,
@@ -130,6 +130,11 @@ def sweep_command(
     if dry_run:
         _list_runs(spec, root, runs, states, stream)
         return 0
+    try:
+        (root / LOG_DIR).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a parent that is a file, read-only, ...: before any run starts
+        where = "--out" if out is not None else "out (the spec's)"
+        raise RunDirectoryError(f"{where} {root}: cannot create the sweep folder there ({exc.strerror or exc})") from None
     runner = make_backend(backend, workers, threads, address)
     stream.write(
         f"sweep {spec.name}: {len(runs)} runs in {root} ({_state_counts(states)}); {runner.describe()}\n"
