@@ -31,8 +31,8 @@ copy_logs "runs/$protocol"
 if [ "$protocol" = cpu-mini-spr ]; then copy_logs benchmarks/results/cpu-mini/runs "sac-s*"; fi
 # Eq. 6 over all evaluations (the paper) and from 10k: at 5k PEBBLE has only explored (and
 # SAC returns ~25), a ratio of ~6 that would dominate a 10-point curve.
-.venv/bin/python -m reedrl report "$logs" --out "$out"
-.venv/bin/python -m reedrl report "$logs" --out "$out/from-10k" --from-step 10000
+.venv/bin/python -m reedrl report "$logs" --method-names derived --out "$out"
+.venv/bin/python -m reedrl report "$logs" --method-names derived --out "$out/from-10k" --from-step 10000
 .venv/bin/python - "$protocol" "$out" <<'PY'
 import json, os, platform, sys, time
 from pathlib import Path
@@ -58,7 +58,7 @@ cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text(
 ```bash
 bash scripts/run-cpu-mini.sh {protocol}     # reedrl sweep benchmarks/protocols/{protocol}.yaml --workers 2 --threads 1
 bash scripts/report-cpu-mini.sh {protocol}  # copies the finished runs' logs to {out}/runs, then
-                                    # reedrl report {out}/runs --out {out}  (and --from-step 10000 into {out}/from-10k)
+                                    # reedrl report {out}/runs --method-names derived --out {out}  (and --from-step 10000 into {out}/from-10k)
 ```
 
 - runs: {len(done)} finished of {len(runs)} started (the protocol has {protocol_size}{reference}); unfinished runs are not in the tables

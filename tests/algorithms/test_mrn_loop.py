@@ -17,6 +17,7 @@ from reedrl.data.transitions import TransitionBatch
 from reedrl.experiments.presets import resolve_config
 from reedrl.experiments.run import new_run, train
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble, RewardModelConfig
+from reedrl.teachers.synthetic import SyntheticTeacher
 
 OBS, ACT, L = 3, 2, 4
 
@@ -137,3 +138,50 @@ def test_loop_runs_bilevel_steps_on_mrns_schedule_then_relabels(tmp_path, monkey
     assert meta_steps == [1100, 1200, 1300, 1400]
     assert sac_updates == [(s, True, True) for s in meta_steps]
     assert relabels == [1000, 1100, 1200, 1300, 1400, 1500]
+
+
+def test_a_bilevel_step_with_no_labelled_pair_falls_back_to_the_plain_sac_update(tmp_path, monkeypatch) -> None:
+    # A teacher that skips every query, MRN's schedule otherwise as in the test above.
+    overrides = {"reward_trainer": "mrn", "mrn.num_meta_steps": 100, "steps": 1800, "threads": 1, "pebble.feedback": 20,
+                 "pebble.queries_per_session": 10, "eval_episodes": 1, "checkpoint_every": 400}
+    config = resolve_config("toy/point-reach", algo="pebble", overrides=overrides)
+    loops, sac_updates, relabels, bilevel_calls = [], [], [], []
+    original_init, original_relabel, original_agent_update = PebbleLoop.__init__, PebbleLoop._relabel, SACAgent.update
+
+    def init(self, *args, **kwargs):
+        original_init(self, *args, **kwargs)
+        loops.append(self)
+
+    def agent_update(self, b, step, **kw):  # keyed by the loop's step: the reset updates pass their own index
+        sac_updates.append((loops[0].state.step, kw.get("return_metrics")))
+        return original_agent_update(self, b, step, **kw)
+
+    monkeypatch.setattr(SyntheticTeacher, "label", lambda self, r1, r2: np.full(len(r1), np.nan))
+    monkeypatch.setattr(PebbleLoop, "__init__", init)
+    monkeypatch.setattr(SACAgent, "update", agent_update)
+    monkeypatch.setattr(PebbleLoop, "_relabel", lambda self, m: (relabels.append(self.state.step), original_relabel(self, m)))
+    original_bilevel = BilevelUpdate.update
+    monkeypatch.setattr(BilevelUpdate, "update", lambda self, a, b: (bilevel_calls.append(loops[0].state.step), original_bilevel(self, a, b))[1])
+
+    summary = train(new_run(config, tmp_path), progress=False)  # raised "labels must be (P,) with P >= 1" at 1100
+
+    assert summary["feedback_used"] == 20 and loops[0].state.feedback_labelled == 0
+    assert bilevel_calls == []
+    # 1100..1400 would be bilevel steps: each takes one plain SAC update, unlogged (1000 apart), and no relabel.
+    for step in (1100, 1200, 1300, 1400):
+        assert [kw for s, kw in sac_updates if s == step] == [False]
+    assert relabels == [1000, 1500]  # the sessions' relabels only
+
+    # Component: a log holding only skipped (nan) queries leaves no pair for the outer loss,
+    # so no step is a bilevel one, though the schedule and the feedback left would make step 25 one.
+    _, model, trainer, _, _, update = parts()
+    skipped_only = PreferenceDataset.in_memory(OBS, ACT, L)
+    rng = np.random.default_rng(0)
+    segments = Segments(rng.normal(size=(6, L, OBS)).astype(np.float32), rng.uniform(-1, 1, (6, L, ACT)).astype(np.float32),
+                        np.zeros((6, L), np.float32), np.zeros(6, np.int64))
+    skipped_only.append(SegmentPairs(segments, segments), np.full(6, np.nan, np.float32), 0, 0, "oracle")
+    assert update.due(25, 6)  # one labelled pair or more: due on the schedule
+    empty = BilevelUpdate(MRNConfig(num_meta_steps=5), update.schedule, update.sac, model, trainer, skipped_only)
+    assert not empty.due(25, 6)
+    skipped_only.append(SegmentPairs(segments.subset(np.arange(1)), segments.subset(np.arange(1))), np.ones(1, np.float32), 25, 1, "oracle")
+    assert empty.due(25, 7)  # the first labelled pair makes the schedule's steps bilevel again

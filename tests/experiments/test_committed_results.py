@@ -27,7 +27,7 @@ def test_cpu_protocol_tables_regenerate_identically(protocol, subdir, extra, tmp
     expected_dir = results / subdir
     if not (results / "runs").is_dir():
         pytest.skip(f"no committed {protocol} runs in this checkout")
-    assert main(["report", str(results / "runs"), "--out", str(tmp_path), *extra]) == 0
+    assert main(["report", str(results / "runs"), "--method-names", "derived", "--out", str(tmp_path), *extra]) == 0
     expected = committed_text_files(expected_dir)
     assert {p.name for p in expected} >= {
         "normalized_returns.md", "final_returns.csv", "stability.csv", "aggregates.csv", "probability_of_improvement.md",

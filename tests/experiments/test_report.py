@@ -794,3 +794,21 @@ def test_per_teacher_table_bolds_each_family_apart(prefppo_report):
     table = prefppo_report.by_teacher
     bold = {row[2] for row, column in table.bold if row[:2] == ("dmc/walker-walk", 500) and column == "oracle"}
     assert bold == {"REED (contrastive)", "PrefPPO + contrastive REED"}
+
+
+def test_derived_method_names_replace_sweep_labels_and_keep_distinct_methods_apart(tmp_path):
+    # A sweep labels each run with its method key; --method-names derived reports the paper's names.
+    write_run(tmp_path, "sac-s0", sac(seed=0), [1.0, 2.0, 3.0])
+    write_run(tmp_path, "combo-s0", pebble(aux="reed-contrastive", reward_trainer="surf", bonus="rune",
+                                           label="reed-contrastive-surf-rune"), [1.0, 1.5, 2.0])
+    write_run(tmp_path, "mrn-s0", pebble(reward_trainer="mrn", label="mrn"), [1.0, 1.5, 2.0])
+    write_run(tmp_path, "mrn-fast-s0", pebble(reward_trainer="mrn", label="mrn-fast"), [1.0, 1.5, 2.0])
+    assert sorted(build_report(tmp_path).method_names()) == ["mrn", "mrn-fast", "reed-contrastive-surf-rune"]
+    derived = build_report(tmp_path, method_names="derived")
+    # Two labels with one derived name stay two methods, each named with its label.
+    assert derived.method_names() == ["REED (contrastive) + SURF + RUNE", "MRN [mrn-fast]", "MRN [mrn]"]
+    with pytest.raises(UnknownNameError, match="valid choices: derived, label"):
+        build_report(tmp_path, method_names="keys")
+    result = run_cli("report", str(tmp_path), "--method-names", "derived", "--out", str(tmp_path / "out"), timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "REED (contrastive) + SURF + RUNE" in (tmp_path / "out" / "normalized_returns.md").read_text()

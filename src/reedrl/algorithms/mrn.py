@@ -3,7 +3,8 @@
 PEBBLE runs unchanged (Bradley-Terry reward training, relabelling), and in addition, every
 ``num_meta_steps`` environment steps after the unsupervised phase while feedback remains, that
 step's SAC update is replaced by a bilevel update (BASELINES.md section 2, [MRN]
-``train_MRN.py::bilevel_update``):
+``train_MRN.py::bilevel_update``) -- once at least one query is labelled; while every query so
+far was skipped such a step keeps its plain SAC update:
 
 1. inner: one plain-SGD step of a copy of the critic on the soft Bellman error, with the
    reward ``r_hat(s, a)`` kept in the graph, so the stepped critic is a function of r_hat;
@@ -244,8 +245,18 @@ class BilevelUpdate:
         self.outer_pairs = config.outer_pairs or schedule.queries_per_session
 
     def due(self, step: int, feedback_used: int) -> bool:
-        """Whether ``step``'s SAC update is the bilevel one (:func:`bilevel_due`)."""
-        return bilevel_due(step, self.config.num_meta_steps, self.schedule.first_session_step, feedback_used, self.schedule.feedback)
+        """Whether ``step``'s SAC update is the bilevel one: :func:`bilevel_due`, and at least one
+        labelled query in ``preferences``. With none (every query so far skipped) the step is not
+        due, so the loop runs its plain SAC update there and no relabel."""
+        if not bilevel_due(step, self.config.num_meta_steps, self.schedule.first_session_step, feedback_used,
+                           self.schedule.feedback):
+            return False
+        # The outer loss needs a pair to score (outer_loss rejects P = 0); skipped queries are no
+        # training data (MRN's code would read unwritten rows of its label ring here, see
+        # PreferenceDataset.latest_labelled). num_labelled is a stored count: no cost per step.
+        # Checked here rather than in update(), so the loop's after-step (a relabel with an
+        # unchanged reward, forced metrics) is skipped too and the step is exactly a plain one.
+        return self.preferences.num_labelled > 0
 
     def update(self, agent: SACAgent, batch: TransitionBatch) -> tuple[dict[str, float], TransitionBatch]:
         """One outer step of the reward model on ``batch``; returns ``mrn/*`` metrics and the
@@ -254,7 +265,8 @@ class BilevelUpdate:
 
         The inner reward is ``r_hat(s, a) + (batch.rewards - r_hat(s, a).detach())``: equal to
         what SAC trains on (r_hat as last relabelled, plus RUNE's weighted bonus when one is on),
-        differentiable through r_hat only.
+        differentiable through r_hat only. Needs at least one labelled query in ``preferences``
+        (``outer_loss`` raises on none); :meth:`due` is False until there is one.
         """
         device = batch.obs.device
         obs_1, act_1, obs_2, act_2, labels = self.preferences.latest_labelled(self.outer_pairs)

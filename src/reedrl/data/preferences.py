@@ -321,10 +321,13 @@ class PreferenceDataset:
         num_labelled)``, in log order: the oldest of the ``m`` first.
 
         MRN's outer loss reads its pairs this way (``idxs = arange(index - M, index)`` over the
-        label ring, BASELINES.md section 2, item 5), with two faults this avoids: skipped (nan)
-        queries are never counted among the ``m``, so a session of skips does not pull older
-        pairs in, and with fewer than ``m`` labelled queries stored all of them are returned
-        instead of uninitialised rows. ``frames=True`` as in :meth:`training_arrays`.
+        label ring, BASELINES.md section 2, item 5). Skipped (nan) queries are never counted
+        among the ``m`` (MRN stores only labelled pairs too), and with fewer than ``m`` labelled
+        queries stored all of them are returned instead of MRN's uninitialised rows. After a
+        session with skips the ``m`` reach back into earlier sessions, as in MRN: BASELINES.md
+        lists that mixing as a fault, but issue 12 specifies "the m most recent labelled pairs",
+        so it is kept (restricting the pairs to the latest session would be the alternative).
+        ``frames=True`` as in :meth:`training_arrays`.
         """
         if not isinstance(m, (int, np.integer)) or isinstance(m, bool) or m < 1:
             raise ConfigError(f"latest_labelled: m must be a positive integer, got {m!r}")

@@ -379,10 +379,12 @@ def probe_rank_correlation(predictions: np.ndarray) -> float:
     return float((ranks[1:] * ranks[:-1]).mean(axis=1).mean())
 
 
-def load_run(path: Path, root: Path) -> Run:
-    """Read one run directory (raises ``_Skip`` with the reason when it cannot be used)."""
+def load_run(path: Path, root: Path, method_names: str = "label") -> Run:
+    """Read one run directory (raises ``_Skip`` with the reason when it cannot be used);
+    ``method_names``: see :data:`METHOD_NAMES`."""
     meta = _read_json(path / CONFIG_FILE)
     config = meta["config"]
+    named = config if method_names == "label" else _unlabelled(config)
     task, algo = config.get("task"), config.get("algo")
     if not isinstance(task, str) or algo not in ("sac", "pebble", "ppo", "prefppo"):
         raise _Skip(f"config.json has no usable task/algo (task={task!r}, algo={algo!r})")
@@ -391,19 +393,20 @@ def load_run(path: Path, root: Path) -> Run:
     feedback, teacher = pebble.get("feedback"), pebble.get("teacher")
     if algo == "ppo" or (algo == "sac" and config.get("reward_from") is None):
         kind, feedback, teacher = "reference", None, None
-        method = method_name(config)
+        method = method_name(named)
     elif algo == "sac":
         kind = "reuse"
         source_meta = _source_meta(path, config["reward_from"])
         source = source_meta["config"]
         source_pebble = source.get("pebble") or {}
         feedback, teacher = source_pebble.get("feedback"), source_pebble.get("teacher")
-        source_method = method_name(source)
-        method = method_name(config, source)
+        named_source = source if method_names == "label" else _unlabelled(source)
+        source_method = method_name(named_source)
+        method = method_name(named, named_source)
         source_path = str(source_meta.get("path") or config["reward_from"])
     else:
         kind = "learned"
-        method = method_name(config)
+        method = method_name(named)
     steps, returns, success = read_eval(path / EVAL_FILE)
     summary = _read_json(path / SUMMARY_FILE) if (path / SUMMARY_FILE).is_file() else {}
     configured = None
@@ -438,8 +441,24 @@ def _source_meta(path: Path, reward_from: str) -> dict[str, Any]:
     raise _Skip(f"reward-reuse run without {SOURCE_FILE} (and its source {reward_from} is not readable)")
 
 
-def discover_runs(root: Path, include_unfinished: bool = False) -> tuple[list[Run], list[str]]:
-    """All usable runs under ``root`` and notes on those skipped (and why)."""
+METHOD_NAMES = ("derived", "label")
+"""How runs are named (``reedrl report --method-names``): ``label`` (default) uses a run's
+``label`` when it has one (a sweep labels each run with its method key, e.g.
+``reed-contrastive-surf-rune``), else the name :func:`method_name` derives from the config;
+``derived`` always derives it ("REED (contrastive) + SURF + RUNE"), and where runs with
+different labels derive the same name (two MRN variants) each keeps its label in brackets
+("MRN [mrn-fast]") so distinct methods are never pooled."""
+
+
+def _unlabelled(config: dict[str, Any]) -> dict[str, Any]:
+    return {**config, "label": ""}
+
+
+def discover_runs(root: Path, include_unfinished: bool = False, method_names: str = "label") -> tuple[list[Run], list[str]]:
+    """All usable runs under ``root`` and notes on those skipped (and why); ``method_names``:
+    see :data:`METHOD_NAMES`."""
+    if method_names not in METHOD_NAMES:
+        raise UnknownNameError("method naming", method_names, METHOD_NAMES)
     root = Path(root)
     if not root.is_dir():
         raise RunDirectoryError(f"cannot report {root}: no such directory")
@@ -451,7 +470,7 @@ def discover_runs(root: Path, include_unfinished: bool = False) -> tuple[list[Ru
     for path in paths:
         name = str(path.relative_to(root)) if path != root else path.name
         try:
-            run = load_run(path, root)
+            run = load_run(path, root, method_names)
         except _Skip as reason:
             skipped[str(reason)].append(name)
             continue
@@ -459,6 +478,14 @@ def discover_runs(root: Path, include_unfinished: bool = False) -> tuple[list[Ru
             skipped[f"unfinished (no {SUMMARY_FILE}; --include-unfinished reports them)"].append(name)
             continue
         runs.append(run)
+    if method_names == "derived":
+        labels: dict[str, set[str]] = defaultdict(set)
+        for run in runs:
+            labels[run.method].add(str(run.config.get("label") or ""))
+        for run in runs:
+            label = str(run.config.get("label") or "")
+            if len(labels[run.method]) > 1 and label:
+                run.method = f"{run.method} [{label}]"
     _reuse_feedback_of_sources(runs, root)
     runs, duplicates = _drop_duplicate_seeds(runs)
     for name, first in duplicates:
@@ -1232,9 +1259,11 @@ class Report:
 
 def build_report(
     root: Path, teacher: str | None = None, strict: bool = False, include_unfinished: bool = False, from_step: int = 0,
-    prefppo_reference: str = "ppo",
+    prefppo_reference: str = "ppo", method_names: str = "label",
 ) -> Report:
     """Discover the runs under ``root`` and compute every table.
+
+    ``method_names``: ``label`` (default) or ``derived`` (:data:`METHOD_NAMES`).
 
     ``teacher``: the main table's teacher (default: oracle when present, else the most common).
     ``strict``: a missing reference or a run that cannot be normalised raises ReportError
@@ -1243,7 +1272,7 @@ def build_report(
     """
     if prefppo_reference not in PREFPPO_REFERENCES:
         raise UnknownNameError("PrefPPO reference", prefppo_reference, PREFPPO_REFERENCES)
-    runs, notes = discover_runs(Path(root), include_unfinished)
+    runs, notes = discover_runs(Path(root), include_unfinished, method_names)
     curves = {
         algo: {task: mean_curve(ref) for task, ref in _by(runs, "task", kind="reference", algo=algo).items()}
         for algo in REFERENCE_ALGOS

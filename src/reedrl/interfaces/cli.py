@@ -100,6 +100,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="normalised returns over the evaluation steps >= STEP only (default: all, as Eq. 6)")
     report.add_argument("--prefppo-reference", choices=("ppo", "sac"), default="ppo",
                         help="what PrefPPO's methods are normalised by: PPO on the ground truth (default, the same agent) or SAC")
+    report.add_argument("--method-names", choices=("label", "derived"), default="label",
+                        help="label (default): a run's label when set (a sweep's method key), else the name derived from its "
+                             "config; derived: always the derived name, e.g. 'REED (contrastive) + SURF + RUNE'")
     return parser
 
 
@@ -206,7 +209,8 @@ def _report_runs(args: argparse.Namespace) -> int:
     from reedrl.experiments.report_render import write_report
 
     report = build_report(Path(args.runs_dir), teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished,
-                          from_step=args.from_step, prefppo_reference=args.prefppo_reference)
+                          from_step=args.from_step, prefppo_reference=args.prefppo_reference,
+                          method_names=args.method_names)
     out = Path(args.out) if args.out else Path(args.runs_dir) / "report"
     write_report(report, out)
     print(f"{len(report.runs)} runs reported: {out / 'report.md'}")
