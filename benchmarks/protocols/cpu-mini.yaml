@@ -27,6 +27,11 @@ methods:
   reed-distillation: {algo: pebble, aux: reed-distillation}
   reed-contrastive: {algo: pebble, aux: reed-contrastive}
   pebble-rune: {algo: pebble, overrides: {bonus: rune}}    # the RUNE baseline (SPEC.md defaults: beta0 0.05, rho 1e-5)
+  # Architecture control (issue 10): REED's SAF reward network without the auxiliary task, so
+  # REED's effect is told apart from the architecture's. Added after the PEBBLE and REED rows
+  # above had run: those predate the reset-update fix (one Polyak step per reset update), these
+  # do not; cpu-mini-spr.yaml holds the same control with a PEBBLE rerun under the fix.
+  pebble-saf: {algo: pebble, reward_net: saf}
   # SURF and MRN (issue 12) at their presets (BASELINES.md sections 1, 2), but for MRN's meta-step
   # interval, scaled with K: paper walker 1000 steps at K = 20k, here 200 at K = 4k (20 per session gap).
   # SURF's reward updates (ceil(1000 N / 128) iterations of 50 + 4 x 128 pairs of 60 steps) take
@@ -60,9 +65,9 @@ grid:                           # seed first: runs go seed by seed, so a partial
     method: [sac, pebble, reed-distillation, reed-contrastive, pebble-rune]
     feedback: [50]              # M = 5 per session (T4); 200 (M = 20) if the budget allows
     teacher: [oracle]
-  - seed: [0, 1, 2, 3, 4]       # SURF, MRN and REED (contrastive) + SURF + RUNE (issue 12): not run yet
+  - seed: [0, 1, 2, 3, 4]       # SURF, MRN and REED (contrastive) + SURF + RUNE (issue 12), PEBBLE + SAF (issue 10): in progress
     task: [walker-walk]
-    method: [surf, mrn, reed-contrastive-surf-rune]
+    method: [surf, mrn, reed-contrastive-surf-rune, pebble-saf]
     feedback: [50]
     teacher: [oracle]
   - seed: [0, 1, 2, 3, 4]       # PrefPPO (issue 11): all 15 runs in benchmarks/results/cpu-mini

@@ -58,6 +58,10 @@ grid:
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
   - task: [button-press, sweep-into]
     method: [ppo, prefppo, prefppo-contrastive]
-    feedback: [20000, 10000, 5000, 2500]                    # resolved to what the schedule can spend (a warning)
+    # PrefPPO's sessions fall on rollout boundaries (first at 32k, then every 6k in place of
+    # K = 5k), so these budgets cannot be spent either: the runs hold button-press 7,800, 3,900,
+    # 1,950 and 936 queries, sweep-into 16,200, 8,100, 4,050 and 1,944 (resolved with a warning,
+    # pebble.feedback_requested keeping the paper's; reports group them by the feedback used).
+    feedback: [20000, 10000, 5000, 2500]
     teacher: [oracle, mistake, equal, skip, myopic, noisy]
     seed: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
