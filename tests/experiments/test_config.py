@@ -185,3 +185,43 @@ def test_surf_and_mrn_presets_apply_only_to_runs_that_read_them():
     mrn = resolve_config("walker-walk", algo="pebble", overrides={"reward_trainer": "mrn"})
     assert surf.surf.reward_update == 1000 and surf.mrn == MRNConfig()
     assert mrn.mrn.num_meta_steps == 1000 and mrn.surf == SURFConfig()
+
+
+# BASELINES.md sections 1 and 2, task by task: (task, SURF tau, SURF reward_update, MRN num_meta_steps).
+# SURF tau: 0.99, 0.999 for Cheetah, Sweep Into, Window Open (section 1 table, row "tau").
+# SURF reward_update: the [SURF] README runs, 1000 DMC (walker) / 20 MetaWorld (hammer) (row "reward_update").
+# MRN num_meta_steps (section 2, paragraph "num_meta_steps"): 1000 walker; 3000 quadruped; 5000 cheetah,
+# hammer, button press, drawer open, window open; 10000 door open, sweep into. Drawer close is not
+# named there, so it keeps MRN's config default of 5000.
+_BASELINE_ROWS = [
+    ("dmc/walker-walk", 0.99, 1000, 1000),
+    ("dmc/cheetah-run", 0.999, 1000, 5000),
+    ("dmc/quadruped-walk", 0.99, 1000, 3000),
+    ("metaworld/hammer-v3", 0.99, 20, 5000),
+    ("metaworld/button-press-v3", 0.99, 20, 5000),
+    ("metaworld/sweep-into-v3", 0.999, 20, 10_000),
+    ("metaworld/drawer-open-v3", 0.99, 20, 5000),
+    ("metaworld/drawer-close-v3", 0.99, 20, 5000),
+    ("metaworld/window-open-v3", 0.999, 20, 5000),
+    ("metaworld/door-open-v3", 0.99, 20, 10_000),
+]
+
+
+@pytest.mark.parametrize("task,tau,reward_update,num_meta_steps", _BASELINE_ROWS)
+def test_surf_and_mrn_presets_follow_baselines_md_per_task(task, tau, reward_update, num_meta_steps):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BudgetWarning)  # MetaWorld's paper budget: test_presets_follow_the_paper_tables
+        surf = resolve_config(task, algo="pebble", profile="paper", overrides={"reward_trainer": "surf"})
+        mrn = resolve_config(task, algo="pebble", profile="paper", overrides={"reward_trainer": "mrn"})
+    assert (surf.task, mrn.task) == (task, task)
+    assert (surf.surf.tau, surf.surf.reward_update) == (tau, reward_update)
+    assert mrn.mrn.num_meta_steps == num_meta_steps
+    # The rest of section 1's "Defaults for reedrl" and section 2's outer loss, the same on every task.
+    assert (surf.surf.mu, surf.surf.lambda_u, surf.surf.window, surf.surf.crop_range) == (4, 1.0, 5, 5)
+    assert (surf.surf.inv_label_ratio, surf.surf.labelled_batch) == (10, 128)
+    assert (mrn.mrn.outer_weight, mrn.mrn.outer_pairs) == (0.1, None)  # outer_weight 0.1; pairs = the last M
+
+
+def test_baselines_md_rows_cover_the_papers_tasks():
+    # every task with a paper preset has a row above (hammer: BASELINES.md's SURF/MRN runs only)
+    assert set(TASK_PRESETS) <= {row[0] for row in _BASELINE_ROWS}

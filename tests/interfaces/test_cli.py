@@ -13,6 +13,15 @@ def read_csv(path):
         return list(csv.DictReader(f))
 
 
+def read_tb_scalars(run):
+    """{tag: [(step, value), ...]} of every scalar a run logged to TensorBoard (``run/tb``)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run / "tb"), size_guidance={"scalars": 0})  # 0: keep every event
+    events.Reload()
+    return {tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
+
+
 @pytest.mark.parametrize(
     "args,needle",
     [
@@ -287,6 +296,14 @@ def test_end_to_end_reward_trainer_combinations(tmp_path, task, algo, aux, train
         assert np.isfinite(float(sessions[-1]["reed/holdout_loss"]))
     if bonus == "rune" and algo == "pebble":
         assert float(sessions[-1]["rune/bonus_mean"]) > 0
+    if trainer == "mrn":
+        # Bilevel steps are due at step > seed + unsup (400), step % 50 == 0 and feedback left
+        # (10 of 20 after the session at 400; the one at 600 spends the rest): 450, 500, 550.
+        # Their mrn/* metrics go to TensorBoard only (the loop's "update" event).
+        scalars = read_tb_scalars(run)
+        assert [step for step, _ in scalars.get("mrn/outer_loss", [])] == [450, 500, 550], sorted(scalars)
+        assert all(np.isfinite(value) for _, value in scalars["mrn/outer_loss"])
+        assert [value for _, value in scalars["mrn/outer_pairs"]] == [10.0] * 3  # the last M = 10 labelled pairs
 
 
 def test_end_to_end_surf_with_a_pixel_reward_model(tmp_path):

@@ -253,6 +253,17 @@ PROFILES: dict[str, dict[str, Any]] = {
 }
 """Named bundles of overrides: ``paper`` (default, the paper's settings) and ``demo``."""
 
+DEMO_PPO_PROFILE: dict[str, Any] = {
+    # --profile demo with --algo ppo/prefppo, after the PPO presets: the paper's 32 envs x 500
+    # steps make one 16k rollout, and PrefPPO asks at rollout boundaries, so the demo's 20k steps
+    # would hold no session. 6 envs (the first step's k-NN entropy needs k + 1 = 6 states) x 250
+    # steps make 1.5k rollouts; the first session needs a complete episode in every env (6k for
+    # DMC's 1000 steps), and K = 3k puts the demo's 5 sessions at 6k, 9k, ..., 18k.
+    "prefppo.num_envs": 6,
+    "ppo.n_steps": 250,
+    "prefppo.unsup_steps": 6000,
+}
+
 
 def _baseline_presets(suite: str, name: str, reward_trainer: str) -> dict[str, Any]:
     """The SURF or MRN rows of ``BASELINE_PRESETS`` for a run with that reward trainer only: a
@@ -302,6 +313,8 @@ def resolve_config(
         if profile == "bpref":
             layers.update(BPREF_PPO_PRESETS[suite])
             layers.update(BPREF_PPO_PRESETS.get(name, {}))
+        if profile == "demo":
+            layers.update(DEMO_PPO_PROFILE)
         if algo == "prefppo":
             layers.update(RUNE_PPO_PRESET)
     if aux != "none" or pixels:
