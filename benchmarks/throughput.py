@@ -114,21 +114,32 @@ def interleaved_best_seconds(fns: list[Callable[[], object]], device: torch.devi
     return best
 
 
-def matmul_seconds_per_call(fn: Callable[[], object], device: torch.device, calls: int = 3) -> float:
-    """Seconds per call spent inside the matmul kernels of ``fn`` (profiler self time), so a
-    figure can say how close its matmuls alone come to the peak and what the rest costs."""
+def matmul_seconds_per_call(fn: Callable[[], object], device: torch.device, calls: int = 3, repeats: int = 3) -> dict[str, float]:
+    """Seconds per call spent inside the matmul kernels of ``fn`` (profiler self time) and the
+    wall seconds per call of the same profiled calls, so a figure can say how close its matmuls
+    alone come to the peak and what share of its time is outside them. Both come from one
+    profile (the least loaded of ``repeats``): on this shared machine the speed drifts between
+    moments, and a matmul time from one moment against a wall time from another once gave a
+    paper-size SAC update 0.76 s of matmuls in a 0.36 s update."""
     from torch.profiler import ProfilerActivity, profile
 
     fn()
     sync(device)
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.type == "cuda" else [])
-    with profile(activities=activities) as prof:
-        for _ in range(calls):
-            fn()
-        sync(device)
-    events = [e for e in prof.key_averages() if e.key in MATMUL_OPS]
     attribute = "self_device_time_total" if device.type == "cuda" else "self_cpu_time_total"
-    return sum(getattr(e, attribute) for e in events) / 1e6 / calls
+    best: dict[str, float] | None = None
+    for _ in range(repeats):
+        with profile(activities=activities) as prof:
+            start = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            sync(device)
+            wall = (time.perf_counter() - start) / calls
+        matmul = sum(getattr(e, attribute) for e in prof.key_averages() if e.key in MATMUL_OPS) / 1e6 / calls
+        if best is None or wall < best["profiled_seconds"]:
+            best = {"matmul_seconds": matmul, "profiled_seconds": wall}
+    assert best is not None
+    return best
 
 
 def matmul_peak(device: torch.device, min_time: float) -> float:
@@ -259,7 +270,7 @@ def main() -> None:
         seconds = seconds_per_call(update, device, min_time)
         # Average over the update schedule: the actor steps every call (actor_update_every=1).
         record(name, seconds, sac_update_flops(OBS_DIM, ACT_DIM, config), units=units, batch=batch,
-               matmul_seconds=matmul_seconds_per_call(update, device))
+               **matmul_seconds_per_call(update, device))
         plain_seconds[name] = seconds
 
     # ------------------------------------------------------------------ unsupervised updates
@@ -281,7 +292,7 @@ def main() -> None:
         knn_flops = 2 * 1024 * states_count * (OBS_DIM + 1)
         record(
             f"unsup_update_{states_count // 1000}k", seconds, sac_update_flops(OBS_DIM, ACT_DIM, config) + knn_flops,
-            states=states_count, cost_vs_plain_update=seconds / plain_seconds["sac_update_paper"], matmul_seconds=matmul,
+            states=states_count, cost_vs_plain_update=seconds / plain_seconds["sac_update_paper"], **matmul,
         )
 
     # ------------------------------------------------------------------ relabel
@@ -292,9 +303,9 @@ def main() -> None:
     for size, label in ((100_000, "100k"), (1_000_000, "1M")) if section("relabel") else ():
         buffer = filled_buffer(size, rng)
         seconds = seconds_per_call(lambda b=buffer: b.relabel(ensemble.predict), device, min_time, rounds=1 if size > 100_000 else 3)
-        matmul = matmul_seconds_per_call(lambda b=buffer: b.relabel(ensemble.predict), device, calls=1) if size <= 100_000 else None
+        matmul = matmul_seconds_per_call(lambda b=buffer: b.relabel(ensemble.predict), device, calls=1) if size <= 100_000 else {}
         record(f"relabel_{label}", seconds, size * reward_flops_per_transition(reward_config), transitions=size,
-               **({"matmul_seconds": matmul} if matmul is not None else {}))
+               **matmul)
 
     # ------------------------------------------------------------------ query selection
     if section("select"):
@@ -308,7 +319,7 @@ def main() -> None:
 
         seconds = seconds_per_call(select, device, min_time)
         record("select_50_disagreement", seconds, 1000 * SEGMENT * reward_flops_per_transition(reward_config), candidates=500,
-               matmul_seconds=matmul_seconds_per_call(select, device))
+               **matmul_seconds_per_call(select, device))
 
     # ------------------------------------------------------------------ reward training pass
     if section("reward_pass"):
@@ -323,7 +334,7 @@ def main() -> None:
 
         seconds = seconds_per_call(reward_pass, device, min_time)
         record("reward_pass_500", seconds, 2 * pairs * SEGMENT * reward_flops_per_transition(reward_config, forward_only=False),
-               matmul_seconds=matmul_seconds_per_call(reward_pass, device, calls=1),
+               **matmul_seconds_per_call(reward_pass, device, calls=1),
                pairs=pairs, batch=128)
 
     # ------------------------------------------------------------------ REED (issue #3)
@@ -354,7 +365,10 @@ def main() -> None:
                 # The matmuls' own efficiency, and the share of time outside them (element-wise
                 # work, optimiser, data movement): where the gap to the roofline comes from.
                 figure["matmul_pct_of_peak"] = 100.0 * figure["roofline_seconds"] / figure["matmul_seconds"]
-                figure["non_matmul_share_pct"] = 100.0 * max(0.0, 1 - figure["matmul_seconds"] / figure["seconds"])
+                # Both from the same profiled calls (profiler overhead included in the wall time,
+                # so the share errs high); older results without it used the timed figure.
+                profiled = figure.get("profiled_seconds", figure["seconds"])
+                figure["non_matmul_share_pct"] = 100.0 * max(0.0, 1 - figure["matmul_seconds"] / profiled)
                 split = (f"  [matmuls alone {figure['matmul_pct_of_peak']:5.1f}% of peak; "
                          f"{figure['non_matmul_share_pct']:4.1f}% of the time outside them]")
             ref = BPREF_REFERENCE.get(name)
