@@ -520,7 +520,9 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     record("surf_iteration_walker_whole_batch", surf_whole_seconds,
            rows * reward_flops_per_transition(reward_config, forward_only=False), labelled_batch=128, unlabelled_batch=512,
            stored_steps=stored, micro_batch_pairs=640)
-    meta_steps = len(range(11_000, 190_001, 1000))
+    # bilevel_due: from step 11k while feedback remains; the 10th session, at 190k, spends the
+    # budget before that step's update (total_feedback counts it), so 11k ... 189k.
+    meta_steps = len(range(11_000, 190_000, 1000))
     mrn_total = meta_steps * (bilevel_seconds + relabel)
     record("mrn_bilevel_walker", bilevel_seconds, 0.0, batch=512, outer_pairs=50, cost_vs_sac_update=bilevel_seconds / sac_seconds,
            relabel_100k_seconds=relabel, run_meta_steps=meta_steps, run_seconds=mrn_total,

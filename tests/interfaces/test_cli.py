@@ -58,6 +58,7 @@ def read_tb_scalars(run):
         (["train", "walker-walk", "--reward-trainer", "sgd"], "unknown reward_trainer 'sgd'; valid choices: bt, surf, mrn"),
         (["train", "walker-walk", "--reward-trainer", "surf", "--algo", "sac"], "--reward-trainer surf needs --algo pebble"),
         (["train", "walker-walk", "--reward-trainer", "mrn", "--algo", "prefppo"], "--reward-trainer mrn needs --algo pebble"),
+        (["train", "walker-walk", "--reward-trainer", "mrn", "--algo", "sac"], "--reward-trainer mrn needs --algo pebble:"),
         (["train", "walker-walk", "--reward-trainer", "mrn", "--reward-obs", "pixels"],
          "--reward-trainer mrn cannot take --reward-obs pixels"),
         (["train", "walker-walk", "--reward-trainer", "surf", "--set", "surf.tau=1.5"], "surf.tau"),

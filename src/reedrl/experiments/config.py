@@ -161,11 +161,12 @@ class RunConfig:
         name = self.reward_trainer
         if name not in REWARD_TRAINERS:
             raise ConfigError(f"unknown reward_trainer {name!r}; valid choices: {', '.join(REWARD_TRAINERS)}")
-        if name != "bt" and self.algo not in PREFERENCE_ALGORITHMS:
-            raise ConfigError(f"--reward-trainer {name} needs --algo pebble or prefppo (it trains the learned reward), got --algo {self.algo}")
+        # MRN first: "pebble or prefppo" would send an SAC user to prefppo, which MRN refuses too.
         if name == "mrn" and self.algo != "pebble":
             raise ConfigError(f"--reward-trainer mrn needs --algo pebble: its bilevel step differentiates SAC's critic update, "
                               f"and --algo {self.algo} has no critic")
+        if name != "bt" and self.algo not in PREFERENCE_ALGORITHMS:
+            raise ConfigError(f"--reward-trainer {name} needs --algo pebble or prefppo (it trains the learned reward), got --algo {self.algo}")
         if name == "mrn" and self.reward.obs == "pixels":
             raise ConfigError("--reward-trainer mrn cannot take --reward-obs pixels: its bilevel step scores SAC's replay batch "
                               "with r_hat, and that batch holds states, not frames")
