@@ -124,3 +124,30 @@ def test_micro_batches_give_the_whole_batch_update(micro: int) -> None:
     assert 0.0 < whole_metrics["surf/pseudo_kept"] < 1.0  # both masked and kept pairs
     for p, q in zip(micro_params, whole_params, strict=True):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+
+
+def test_labelled_and_unlabelled_logits_are_sums_over_their_crops_only() -> None:
+    # The cropped logits of both kinds of pair: a per-step reward that is large outside a crop
+    # would change an uncropped sum, so each logit must equal the member's rewards summed over
+    # its own crop, with the crop's length in [l - c, l + c] and shorter than the stored S.
+    surf = trainer()
+    labelled, unlabelled = pairs(20, 0), pairs(40, 1)
+    device_labelled, device_pool = surf._device_pairs(*labelled[:4]), surf._device_pairs(*unlabelled[:4])
+    calls = []
+    original = surf._cropped_logits
+
+    def spy(pairs_, index, masks):
+        logits, (r1, r2) = original(pairs_, index, masks)
+        calls.append((pairs_ is device_pool, masks, logits.detach(), r1.detach(), r2.detach()))
+        return logits, (r1, r2)
+
+    surf._cropped_logits = spy  # type: ignore[method-assign]
+    surf.iteration(device_labelled, torch.as_tensor(labelled[4]), device_pool)
+    assert {kind for kind, *_ in calls} == {False, True}  # labelled and unlabelled micro-batches
+    for _, masks, logits, r1, r2 in calls:
+        for side, (mask, rewards) in enumerate(zip(masks, (r1, r2), strict=True)):
+            lengths = mask.sum(-1)
+            assert lengths.min() >= L - 2 and lengths.max() <= L + 2 and lengths.max() < S
+            torch.testing.assert_close(logits[..., side], (rewards * mask).sum(-1))
+            assert not torch.allclose(logits[..., side], rewards.sum(-1))  # the crop matters here
+        torch.testing.assert_close(masks[0].sum(-1), masks[1].sum(-1))  # one length per pair
