@@ -384,7 +384,7 @@ def load_run(path: Path, root: Path, method_names: str = "label") -> Run:
     ``method_names``: see :data:`METHOD_NAMES`."""
     meta = _read_json(path / CONFIG_FILE)
     config = meta["config"]
-    named = config if method_names == "label" else _unlabelled(config)
+    named = _named_by(config, method_names)
     task, algo = config.get("task"), config.get("algo")
     if not isinstance(task, str) or algo not in ("sac", "pebble", "ppo", "prefppo"):
         raise _Skip(f"config.json has no usable task/algo (task={task!r}, algo={algo!r})")
@@ -400,7 +400,7 @@ def load_run(path: Path, root: Path, method_names: str = "label") -> Run:
         source = source_meta["config"]
         source_pebble = source.get("pebble") or {}
         feedback, teacher = source_pebble.get("feedback"), source_pebble.get("teacher")
-        named_source = source if method_names == "label" else _unlabelled(source)
+        named_source = _named_by(source, method_names)
         source_method = method_name(named_source)
         method = method_name(named, named_source)
         source_path = str(source_meta.get("path") or config["reward_from"])
@@ -454,6 +454,11 @@ def _unlabelled(config: dict[str, Any]) -> dict[str, Any]:
     return {**config, "label": ""}
 
 
+def _named_by(config: dict[str, Any], method_names: str) -> dict[str, Any]:
+    """The config :func:`method_name` should read under ``method_names``."""
+    return config if method_names == "label" else _unlabelled(config)
+
+
 def discover_runs(root: Path, include_unfinished: bool = False, method_names: str = "label") -> tuple[list[Run], list[str]]:
     """All usable runs under ``root`` and notes on those skipped (and why); ``method_names``:
     see :data:`METHOD_NAMES`."""
@@ -481,11 +486,10 @@ def discover_runs(root: Path, include_unfinished: bool = False, method_names: st
     if method_names == "derived":
         labels: dict[str, set[str]] = defaultdict(set)
         for run in runs:
-            labels[run.method].add(str(run.config.get("label") or ""))
+            labels[run.method].add(run.config.get("label") or "")
         for run in runs:
-            label = str(run.config.get("label") or "")
-            if len(labels[run.method]) > 1 and label:
-                run.method = f"{run.method} [{label}]"
+            if len(labels[run.method]) > 1 and run.config.get("label"):
+                run.method = f"{run.method} [{run.config['label']}]"
     _reuse_feedback_of_sources(runs, root)
     runs, duplicates = _drop_duplicate_seeds(runs)
     for name, first in duplicates:
@@ -1027,7 +1031,7 @@ def baseline_methods(runs: list[Run], family: str = "pebble") -> dict[tuple, str
     name = BASELINES[family]
     found: dict[tuple, set[str]] = defaultdict(set)
     for run in runs:
-        if run.kind == "learned" and run.algo == family and method_name({**run.config, "label": ""}) == name:
+        if run.kind == "learned" and run.algo == family and method_name(_unlabelled(run.config)) == name:
             found[run.condition].add(run.method)
     out = {}
     for condition, methods in found.items():
