@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -91,7 +92,13 @@ def test_an_oracle_like_labeller_drives_a_pebble_run_through_a_sigkill_like_the_
             if process.poll() is None:
                 os.killpg(process.pid, signal.SIGKILL)
     assert "label this run at http://127.0.0.1:" in err  # the resumed trainer's log:
-    assert "session 0: waiting for 2 labels" in err and "session 1: waiting for 4 labels" in err
+    # The resumed server is up before the trainer has restored its session, so the page may
+    # answer a third query before the session-0 line is printed: that line says 2 or 1 left.
+    # Either way the two answers given before the SIGKILL were kept, not asked again.
+    waiting = {int(s): (int(left), int(done)) for s, left, done in
+               re.findall(r"session (\d+): waiting for (\d+) labels at \S+ \((\d+)/4\)", err)}
+    assert all(left + done == 4 for left, done in waiting.values()), err
+    assert 1 in waiting and (0 not in waiting or waiting[0][1] >= 2), err
     # Only the unanswered queries were asked again: the resumed session posted the same four.
     assert sorted(after[:2]) == [i for i in (1, 2, 3, 4) if i not in before]
     assert len(store._read("SELECT id FROM query")) == 8 and len(store.answers()) == 8  # each answered once
