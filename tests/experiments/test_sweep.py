@@ -9,7 +9,14 @@ import yaml
 from reedrl.errors import BudgetWarning, ConfigError, RunDirectoryError
 from reedrl.experiments.config import parse_override
 from reedrl.experiments.rundir import RunDirectory
-from reedrl.experiments.sweep import SweepSpec, expand, log_path, run_state
+from reedrl.experiments.sweep import (
+    SweepSpec,
+    describe_estimate,
+    estimate_compute,
+    expand,
+    log_path,
+    run_state,
+)
 from reedrl.interfaces.cli import main
 
 SPEC = {
@@ -224,6 +231,7 @@ def test_dry_run_lists_states_and_commands_and_runs_nothing(tmp_path, capsys):
         assert main(["sweep", str(path), "--out", str(out), "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == f"sweep cpu-mini: 4 runs in {out} (1 done, 1 resumable, 2 new)"
+    assert lines.pop().startswith("compute left: ")  # the estimate's own test is below
     listed = [(line.split()[0], line.split()[1]) for line in lines[1::2]]
     assert listed == [("done", done.name), ("resumable", resumable.name), ("new", "walker-walk/pebble-fb50-s0"), ("running", busy.name)]
     commands = [line.split() for line in lines[2::2]]
@@ -284,3 +292,42 @@ def test_an_out_folder_that_cannot_be_created_is_one_line_exit_2(tmp_path, capsy
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"reedrl: error: --out {out}: cannot create the sweep folder"), err
     assert blocker.read_text() == "not a folder"
+
+
+def test_the_dry_run_estimates_the_compute_left_from_the_finished_runs_of_each_kind(tmp_path, capsys):
+    data = copy.deepcopy(SPEC)
+    data["grid"] = grid(method=["sac", "pebble", "reed-contrastive"], feedback=[50], teacher=None, seed=[0, 1, 2])
+    path = write_spec(tmp_path, data)
+    out = tmp_path / "sweep-out"
+    runs = {r.name: r for r in expand(SweepSpec.from_dict(data), out)}
+
+    def finish(name: str, wall: float | None) -> None:
+        run = runs[f"walker-walk/{name}"]
+        RunDirectory.create(run.directory, run.config).write_summary({"steps": 50000, **({"wall_time_s": wall} if wall else {})})
+
+    finish("sac-s0", 600.0)
+    finish("pebble-fb50-s0", 3000.0)
+    finish("pebble-fb50-s1", 5000.0)  # median of 3000 and 5000: 4000 s per PEBBLE run
+    finish("reed-contrastive-fb50-s0", None)  # an old summary without a wall time: not counted
+    half = runs["walker-walk/pebble-fb50-s2"]
+    RunDirectory.create(half.directory, half.config)
+    (half.directory / "checkpoints").mkdir()
+    (half.directory / "checkpoints" / "LATEST").write_text("ckpt-000025000")  # half its 50k steps done
+    states = {name: run_state(run) for name, run in runs.items()}
+    estimate = estimate_compute(runs.values(), states)
+    # sac s1, s2 at 600 s each, PEBBLE s2 at half of 4000 s; the REED runs have nothing to go by
+    assert estimate.seconds == pytest.approx(2 * 600 + 2000)
+    assert estimate.estimated == ("walker-walk/sac-s1", "walker-walk/sac-s2", "walker-walk/pebble-fb50-s2")
+    assert estimate.unknown == ("walker-walk/reed-contrastive-fb50-s1", "walker-walk/reed-contrastive-fb50-s2")
+    assert estimate.finished == 3
+    assert main(["sweep", str(path), "--out", str(out), "--dry-run", "--workers", "2"]) == 0
+    line = capsys.readouterr().out.splitlines()[-1]
+    assert line.startswith("compute left: about 0.9 h of run time for 3 runs, about 0.4 h with 2 workers"), line
+    assert "2 runs not estimated (no finished run of their kind): walker-walk/reed-contrastive-fb50-s1, " in line
+    for name in ("reed-contrastive-fb50-s1", "reed-contrastive-fb50-s2"):
+        finish(name, 100.0)
+    finish("sac-s1", 1.0)
+    finish("sac-s2", 1.0)
+    RunDirectory.open(half.directory).write_summary({"steps": 50000, "wall_time_s": 1.0})
+    states = {name: run_state(run) for name, run in runs.items()}
+    assert describe_estimate(estimate_compute(runs.values(), states), 2) is None  # nothing left

@@ -32,6 +32,7 @@ from reedrl.experiments.config import RunConfig
 
 CONFIG_FILE = "config.json"
 MARKER_KEY = "reedrl_run"
+CHECKPOINT_PREFIX = "ckpt-"
 
 
 def git_commit() -> str | None:
@@ -115,6 +116,16 @@ class RunDirectory:
             raise RunDirectoryError(f"checkpoint {folder} named by {pointer} is missing or incomplete")
         return folder
 
+    def latest_checkpoint_step(self) -> int:
+        """The step of the newest checkpoint LATEST names (``ckpt-<step>``), 0 if there is none;
+        read from the name alone, without loading or checking the checkpoint."""
+        try:
+            name = (self.checkpoint_root / "LATEST").read_text().strip()
+        except OSError:
+            return 0
+        prefix, _, step = name.partition(CHECKPOINT_PREFIX)
+        return int(step) if not prefix and step.isdigit() else 0
+
     def save_checkpoint(self, step: int, state: dict[str, Any], buffer: Any) -> Path:
         """Write ``state`` (torch-serialisable) and the replay buffer, then flip ``LATEST``.
 
@@ -126,7 +137,7 @@ class RunDirectory:
         root.mkdir(exist_ok=True)
         pointer = root / "LATEST"
         previous = root / pointer.read_text().strip() / "buffer" if pointer.is_file() else None
-        name = f"ckpt-{step:09d}"
+        name = f"{CHECKPOINT_PREFIX}{step:09d}"
         folder = root / name
         staging = root / f".staging-{name}"
         shutil.rmtree(staging, ignore_errors=True)

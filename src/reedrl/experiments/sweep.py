@@ -54,6 +54,7 @@ import dataclasses
 import itertools
 import json
 import re
+import statistics
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -387,6 +388,78 @@ def run_state(run: SweepRun) -> str:
             "restore the spec, or move the directory away to re-run it"
         )
     return "done" if (path / SUMMARY_FILE).is_file() else "resumable"
+
+
+@dataclass(frozen=True)
+class ComputeEstimate:
+    """Run time a sweep's unfinished runs still need, judged from its finished ones."""
+
+    seconds: float
+    """Estimated run time (summed over runs, not divided by workers) of the runs in ``estimated``."""
+    estimated: tuple[str, ...]
+    """Unfinished runs estimated: a finished run of the same kind (all but the seed) exists."""
+    unknown: tuple[str, ...]
+    """Unfinished runs with no finished run of their kind to go by (not in ``seconds``)."""
+    finished: int
+    """Finished runs whose recorded wall time the estimate used."""
+
+
+def run_kind(name: str) -> str:
+    """A run's name without its seed: ``walker-walk/pebble-fb50-oracle-s3`` -> ``walker-walk/pebble-fb50-oracle``."""
+    return name.rsplit("-s", 1)[0]
+
+
+def estimate_compute(runs: Iterable[SweepRun], states: Mapping[str, str]) -> ComputeEstimate:
+    """What the unfinished ``runs`` still cost: each is the median ``wall_time_s`` of the
+    finished runs of its kind (same task, method, feedback, teacher and extra axes; any seed),
+    times the share of its steps not yet checkpointed. The wall times are those the runs
+    recorded, on whatever machine and load they had, so this is an estimate for the same
+    conditions, not a promise."""
+    runs = list(runs)
+    walls: dict[str, list[float]] = {}
+    for run in runs:
+        if states[run.name] == "done":
+            wall = _recorded_wall_time(run.directory)
+            if wall is not None:
+                walls.setdefault(run_kind(run.name), []).append(wall)
+    seconds, estimated, unknown = 0.0, [], []
+    for run in runs:
+        if states[run.name] == "done":
+            continue
+        kind = walls.get(run_kind(run.name))
+        if not kind:
+            unknown.append(run.name)
+            continue
+        left = 1.0 - min(RunDirectory(run.directory, run.config).latest_checkpoint_step(), run.config.steps) / run.config.steps
+        seconds += statistics.median(kind) * left
+        estimated.append(run.name)
+    return ComputeEstimate(seconds, tuple(estimated), tuple(unknown), sum(len(v) for v in walls.values()))
+
+
+def describe_estimate(estimate: ComputeEstimate, workers: int | None) -> str | None:
+    """One line for the dry run and the sweep's banner; None when nothing is left to run."""
+    if not estimate.estimated and not estimate.unknown:
+        return None
+    parts = []
+    if estimate.estimated:
+        hours = estimate.seconds / 3600
+        per_worker = f", about {hours / workers:.1f} h with {workers} workers" if workers and workers > 1 else ""
+        parts.append(
+            f"about {hours:.1f} h of run time for {len(estimate.estimated)} runs{per_worker} (each: the median "
+            f"wall time of the finished runs of its kind, {estimate.finished} in all, less the share its checkpoint holds)"
+        )
+    if estimate.unknown:
+        shown = ", ".join(estimate.unknown[:3]) + (", ..." if len(estimate.unknown) > 3 else "")
+        parts.append(f"{len(estimate.unknown)} runs not estimated (no finished run of their kind): {shown}")
+    return "compute left: " + "; ".join(parts)
+
+
+def _recorded_wall_time(directory: Path) -> float | None:
+    try:
+        wall = json.loads((directory / SUMMARY_FILE).read_text()).get("wall_time_s")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return float(wall) if isinstance(wall, int | float) and wall > 0 else None
 
 
 def log_path(root: Path, run: SweepRun) -> Path:

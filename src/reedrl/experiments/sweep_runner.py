@@ -25,6 +25,8 @@ from reedrl.experiments.sweep import (
     SUMMARY_FILE,
     SweepRun,
     SweepSpec,
+    describe_estimate,
+    estimate_compute,
     expand,
     log_path,
     python_command,
@@ -37,6 +39,7 @@ from reedrl.experiments.sweep_backends import (
     RunJob,
     RunOutcome,
     log_locked,
+    machine_cores,
     make_backend,
 )
 
@@ -127,8 +130,11 @@ def sweep_command(
             raise ConfigError(f"--only {only!r} matches none of the {len(runs)} runs ({names})")
         runs = selected
     states = {run.name: run_state(run) for run in runs}  # refuses foreign/different directories
+    estimate = describe_estimate(estimate_compute(runs, states), _slots(backend, workers, threads))
     if dry_run:
         _list_runs(spec, root, runs, states, stream)
+        if estimate is not None:
+            stream.write(estimate + "\n")
         return 0
     try:
         (root / LOG_DIR).mkdir(parents=True, exist_ok=True)
@@ -138,7 +144,7 @@ def sweep_command(
     runner = make_backend(backend, workers, threads, address)
     stream.write(
         f"sweep {spec.name}: {len(runs)} runs in {root} ({_state_counts(states)}); {runner.describe()}\n"
-        f"logs: {root / LOG_DIR}\n"
+        f"logs: {root / LOG_DIR}\n" + (f"{estimate}\n" if estimate is not None else "")
     )
     stream.flush()
     display = LiveSummary(spec.name, len(runs), stream)
@@ -258,6 +264,14 @@ def _handle_signals() -> Callable[[], None]:
             signal.signal(getattr(signal, name), old)
 
     return restore
+
+
+def _slots(backend: str, workers: int | None, threads: int) -> int | None:
+    """Runs at a time: ``--workers``, else the local backend's default (None for Ray: the
+    cluster decides)."""
+    if workers is not None:
+        return workers
+    return max(1, machine_cores() // threads) if backend == "local" else None
 
 
 def _state_counts(states: dict[str, str]) -> str:
