@@ -63,7 +63,7 @@ def random_buffer(episodes: int, seed: int = 0) -> ReplayBuffer:
 
 def common_top1(hook: REEDHook, buffer: ReplayBuffer) -> float:
     source = hook.task.source(buffer, hook.device)
-    rows = np.flatnonzero(held_out(source.buffer_rows, hook.config.holdout_fraction))
+    rows = np.flatnonzero(held_out(source.buffer_rows, hook.config.holdout_fraction, hook.config.holdout_block))
     scores = []
     hook.network.eval()
     with torch.no_grad():
@@ -72,8 +72,9 @@ def common_top1(hook: REEDHook, buffer: ReplayBuffer) -> float:
     return float(np.mean(scores))
 
 
-def run(setting: str, objective: str, buffer: ReplayBuffer, updates: int) -> list[dict[str, Any]]:
-    config = resolve_config(TASK, aux=f"reed-{objective}", overrides=SETTINGS[setting])
+def run(setting: str, objective: str, buffer: ReplayBuffer, updates: int, holdout_block: int = 1) -> list[dict[str, Any]]:
+    overrides = {**SETTINGS[setting], "reed.holdout_block": holdout_block}
+    config = resolve_config(TASK, aux=f"reed-{objective}", overrides=overrides)
     generator = torch.Generator().manual_seed(0)
     model = RewardEnsemble(buffer.obs_dim, buffer.act_dim, config.reward, device="cpu", generator=generator)
     hook = REEDHook(config.reed, objective, model, torch.Generator().manual_seed(1))
@@ -104,17 +105,22 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--updates", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--holdout-block", type=int, default=1,
+                        help="reed.holdout_block: 1 holds out single rows (the default), 1000 whole walker episodes")
+    parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
+    parser.add_argument("--objectives", nargs="+", choices=["contrastive", "distillation"], default=["contrastive", "distillation"])
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "spr_convergence.json"))
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     episodes, updates = (2, 2) if args.quick else (args.episodes, args.updates)
     buffer = random_buffer(episodes)
-    results = {f"{setting}/{objective}": run(setting, objective, buffer, updates)
-               for setting in SETTINGS for objective in ("contrastive", "distillation")}
+    results = {f"{setting}/{objective}": run(setting, objective, buffer, updates, args.holdout_block)
+               for setting in args.settings for objective in args.objectives}
     from throughput import machine
 
     out = {"machine": machine(), "task": TASK, "transitions": len(buffer), "eval_batch": EVAL_BATCH,
-           "settings": SETTINGS, "results": results, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+           "settings": {k: SETTINGS[k] for k in args.settings}, "holdout_block": args.holdout_block,
+           "held_out_transitions": int(held_out(np.arange(len(buffer)), 0.2, args.holdout_block).sum()), "results": results, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2, sort_keys=True))
     print(f"written: {args.out}")

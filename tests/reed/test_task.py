@@ -125,6 +125,20 @@ def test_held_out_split_is_a_fixed_function_of_the_buffer_row():
     assert abs(mask[:1000].mean() - 0.2) < 0.04  # any contiguous range, not only the whole
     assert np.array_equal(held_out(rows[500:900], 0.2), mask[500:900])
     assert not held_out(rows, 0.0).any()
+    assert np.array_equal(held_out(rows, 0.2, block=1), mask)  # the default is the per-row split
+
+
+def test_a_held_out_block_is_held_out_whole():
+    from reedrl.reed.sources import held_out
+
+    rows = np.arange(200 * 1000)
+    mask = held_out(rows, 0.2, block=1000).reshape(200, 1000)  # 200 walker episodes
+    whole = mask.all(axis=1)
+    assert np.array_equal(whole, mask.any(axis=1))  # every episode all in or all out
+    assert 0.12 < whole.mean() < 0.28
+    assert np.array_equal(held_out(np.arange(200), 0.2), whole)  # block b is split as row b is
+    with pytest.raises(ValueError, match="block must be a positive integer"):
+        held_out(rows, 0.2, block=0)
 
 
 def test_top1_accuracy_is_batch_size_free_at_chance_and_one_when_exact():
@@ -216,3 +230,22 @@ def test_reed_on_frames_improves_its_held_out_consistency():
     for session in range(1, 3):
         last = hook.before_reward_update(pixel_context(buffer, ensemble, session))["reed/holdout_loss"]
     assert last < first - 0.05, (first, last)
+
+
+def test_with_a_holdout_block_of_an_episode_no_step_of_a_held_out_episode_is_trained_on():
+    hook, ensemble = make_hook("contrastive", batch_size=16, holdout_block=100)
+    buffer = linear_system_buffer(steps=1000, episode_length=100)  # 10 episodes of 100 rows
+    trained, scored, sources = set(), [], []
+    make_source = hook.task.source
+
+    def recording(buf, device):
+        sources.append(RecordingSource(make_source(buf, device), trained, scored))
+        return sources[-1]
+
+    hook.task.source = recording
+    hook.before_reward_update(context(buffer, ensemble))
+    rows = sources[0].buffer_rows
+    held_episodes = {int(rows[i]) // 100 for batch in scored for i in batch}
+    trained_episodes = {int(rows[i]) // 100 for i in trained}
+    assert held_episodes == {2, 4, 6}  # the hash of blocks 0-9 at 0.2 (test above): whole episodes
+    assert trained_episodes == set(range(10)) - held_episodes

@@ -41,6 +41,13 @@ class REEDConfig:
     """Projection size the prediction and target are compared in (paper T6: 5 walker)."""
     holdout_fraction: float = 0.2
     """Transitions held out to log the consistency loss (SPEC.md: 80/20 split)."""
+    holdout_block: int = 1
+    """Rows of the replay ring held out together: ring rows ``r // holdout_block`` are split,
+    not single rows. 1 (default, as every run since the fixed split): each transition on its
+    own, so a held-out row's neighbours in time are trained on. The episode length (1000 on
+    DMC, whose fixed-length episodes start at multiples of it in a buffer of a multiple of it)
+    holds out whole episodes: a score on data the task never saw any step of. SPEC.md and the
+    paper say only "80/20"."""
     every_n_updates: int = 1
     """Run REED before every n-th reward update (paper Sec. H: every 5th for sweep-into)."""
     freeze_encoder: bool = False
@@ -75,7 +82,7 @@ class REEDConfig:
             raise ConfigError(
                 f"reed.augmentation: {self.augmentation!r}; valid choices: {', '.join(AUGMENTATIONS)}"
             )
-        for name in ("epochs", "batch_size", "k", "comparison_units", "every_n_updates", "comparison_hidden"):
+        for name in ("epochs", "batch_size", "k", "comparison_units", "every_n_updates", "comparison_hidden", "holdout_block"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"reed.{name} must be >= 1, got {getattr(self, name)}")
         if not self.temperature > 0:

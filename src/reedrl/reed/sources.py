@@ -88,16 +88,19 @@ class GatheredRows:
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
 
-def held_out(buffer_rows: np.ndarray, fraction: float) -> np.ndarray:
+def held_out(buffer_rows: np.ndarray, fraction: float, block: int = 1) -> np.ndarray:
     """Bool mask: which of ``buffer_rows`` (replay ring rows) belong to the held-out set.
 
-    A fixed hash of the row (splitmix64's finaliser, mapped to [0, 1)) below ``fraction``: the
-    same rows at every update and after a resume, so held-out rows are never trained on (a
-    split redrawn per update would score rows trained on before). About ``fraction`` of any
-    contiguous range of rows is held out.
+    A fixed hash of the row's block ``row // block`` (splitmix64's finaliser, mapped to [0, 1))
+    below ``fraction``: the same rows at every update and after a resume, so held-out rows are
+    never trained on (a split redrawn per update would score rows trained on before). A block
+    is held out or trained on whole (``reed.holdout_block``); about ``fraction`` of the blocks
+    of any long contiguous range are held out.
     """
+    if isinstance(block, bool) or not isinstance(block, int | np.integer) or block < 1:
+        raise ValueError(f"held_out: block must be a positive integer, got {block!r}")
     with np.errstate(over="ignore"):
-        z = np.asarray(buffer_rows, np.uint64) * _GOLDEN + _GOLDEN
+        z = (np.asarray(buffer_rows, np.uint64) // np.uint64(block)) * _GOLDEN + _GOLDEN
         z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
         z = z ^ (z >> np.uint64(31))

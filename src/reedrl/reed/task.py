@@ -128,8 +128,8 @@ class REEDHook(LoopHook):
         # it with one index_select per array, so a step only slices (the paper's batch of 12
         # makes per-step overhead dominant). Frames are gathered per batch.
         source = task.source(context.buffer, self.device)
-        # A fixed split by buffer row: held-out rows are never trained on, at any update.
-        is_held_out = held_out(source.buffer_rows, cfg.holdout_fraction)
+        # A fixed split by buffer row (or block of rows): held-out rows are never trained on, at any update.
+        is_held_out = held_out(source.buffer_rows, cfg.holdout_fraction, cfg.holdout_block)
         holdout, train = np.flatnonzero(is_held_out), np.flatnonzero(~is_held_out)
 
         self.network.train()
