@@ -118,6 +118,8 @@ def test_killed_sweep_skips_finished_runs_and_resumes_the_interrupted_one(tmp_pa
 
     assert main(["sweep", str(path), "--dry-run"]) == 0
     listed = capsys.readouterr().out.splitlines()
+    # the long run's kind has no finished run to estimate it from
+    assert listed.pop() == "compute left: 1 run not estimated (no finished run of its kind): walker-walk/long-s0"
     assert [line.split()[:2] for line in listed[1::2]] == [["done", "walker-walk/quick-s0"], ["resumable", "walker-walk/long-s0"]]
 
     # second attempt: SIGTERM to the sweep alone stops its run and exits 128 + 15

@@ -15,6 +15,24 @@ import pytest
 from tests.human.helpers import chromium_path, kill, make_store, start_server
 
 
+def _import_anyio_now() -> None:
+    """anyio is a pytest plugin, so pytest rewrites its modules on import with ``ast.parse``,
+    and anyio imports most of its names lazily, on first use: the label server's first file
+    response imports ``anyio._core._fileio`` from the server's thread. In CPython 3.11 the
+    AST constructor's recursion-depth counter is shared by the interpreter's threads, so two
+    threads parsing at once can fail with "SystemError: AST constructor recursion depth
+    mismatch" (python/cpython#106905, pytest-dev/pytest#10763); CI hit it once on
+    ``test_record.py``. Every lazy name imported here, in the main thread at collection, leaves
+    nothing for a server thread to parse."""
+    import anyio
+
+    for name in dir(anyio):
+        getattr(anyio, name, None)
+
+
+_import_anyio_now()
+
+
 def _unavailable(reason: str) -> None:
     if os.environ.get("REEDRL_REQUIRE_BROWSER") == "1":
         pytest.fail(f"browser tests required (REEDRL_REQUIRE_BROWSER=1) but {reason}")

@@ -445,13 +445,18 @@ def describe_estimate(estimate: ComputeEstimate, workers: int | None) -> str | N
         hours = estimate.seconds / 3600
         per_worker = f", about {hours / workers:.1f} h with {workers} workers" if workers and workers > 1 else ""
         parts.append(
-            f"about {hours:.1f} h of run time for {len(estimate.estimated)} runs{per_worker} (each: the median "
+            f"about {hours:.1f} h of run time for {_runs(len(estimate.estimated))}{per_worker} (each: the median "
             f"wall time of the finished runs of its kind, {estimate.finished} in all, less the share its checkpoint holds)"
         )
     if estimate.unknown:
         shown = ", ".join(estimate.unknown[:3]) + (", ..." if len(estimate.unknown) > 3 else "")
-        parts.append(f"{len(estimate.unknown)} runs not estimated (no finished run of their kind): {shown}")
+        one = len(estimate.unknown) == 1
+        parts.append(f"{_runs(len(estimate.unknown))} not estimated (no finished run of {'its' if one else 'their'} kind): {shown}")
     return "compute left: " + "; ".join(parts)
+
+
+def _runs(count: int) -> str:
+    return f"{count} run" if count == 1 else f"{count} runs"
 
 
 def _recorded_wall_time(directory: Path) -> float | None:
