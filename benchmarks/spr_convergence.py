@@ -120,7 +120,8 @@ def main() -> None:
 
     out = {"machine": machine(), "task": TASK, "transitions": len(buffer), "eval_batch": EVAL_BATCH,
            "settings": {k: SETTINGS[k] for k in args.settings}, "holdout_block": args.holdout_block,
-           "held_out_transitions": int(held_out(np.arange(len(buffer)), 0.2, args.holdout_block).sum()), "results": results, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+           "held_out_transitions": int(held_out(np.arange(len(buffer)), resolve_config(TASK, aux="reed-contrastive").reed.holdout_fraction,
+                                                 args.holdout_block).sum()), "results": results, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2, sort_keys=True))
     print(f"written: {args.out}")

@@ -257,11 +257,16 @@ def machine_cores() -> int:
     return max(1, os.cpu_count() or 1)
 
 
+def local_workers(workers: int | None, threads: int) -> int:
+    """Runs at a time on this machine: ``workers``, else cores // threads (at least 1)."""
+    return workers if workers is not None else max(1, machine_cores() // threads)
+
+
 class LocalBackend:
-    """``workers`` concurrent subprocesses on this machine (default: cores // threads)."""
+    """``workers`` concurrent subprocesses on this machine (default: :func:`local_workers`)."""
 
     def __init__(self, workers: int | None = None, threads: int = 1) -> None:
-        self.slots = workers if workers is not None else max(1, machine_cores() // threads)
+        self.slots = local_workers(workers, threads)
         if self.slots < 1:
             raise ConfigError(f"--workers must be positive, got {self.slots}")
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=self.slots, thread_name_prefix="reedrl-sweep")

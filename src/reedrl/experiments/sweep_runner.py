@@ -38,8 +38,8 @@ from reedrl.experiments.sweep_backends import (
     Backend,
     RunJob,
     RunOutcome,
+    local_workers,
     log_locked,
-    machine_cores,
     make_backend,
 )
 
@@ -267,11 +267,9 @@ def _handle_signals() -> Callable[[], None]:
 
 
 def _slots(backend: str, workers: int | None, threads: int) -> int | None:
-    """Runs at a time: ``--workers``, else the local backend's default (None for Ray: the
+    """Runs at a time: the local backend's count (None for Ray without ``--workers``: the
     cluster decides)."""
-    if workers is not None:
-        return workers
-    return max(1, machine_cores() // threads) if backend == "local" else None
+    return local_workers(workers, threads) if backend == "local" or workers is not None else None
 
 
 def _state_counts(states: dict[str, str]) -> str:
