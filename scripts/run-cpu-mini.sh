@@ -4,7 +4,9 @@
 # 2 runs at a time, one thread each (--workers 1 while testing beside it).
 # Safe to kill and re-run at any point: finished runs are skipped, the others resume. Runs
 # finished in an earlier session whose logs are committed (benchmarks/results/PROTOCOL/runs/)
-# are put back under runs/PROTOCOL first, so the sweep skips them on a fresh checkout too.
+# are put back under runs/PROTOCOL first, so the sweep skips them on a fresh checkout too, and
+# unfinished runs carried from an earlier session (scripts/carry_runs.py pack, committed under
+# benchmarks/results/PROTOCOL/unfinished/) are put back at their checkpoint, so they resume.
 # Then: bash scripts/report-cpu-mini.sh PROTOCOL
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,4 +27,5 @@ if [ -d "$committed" ]; then
     mkdir -p "$dest" && cp "$run"/* "$dest/"
   done
 fi
+.venv/bin/python scripts/carry_runs.py unpack "$protocol"
 .venv/bin/python -m reedrl sweep "benchmarks/protocols/$protocol.yaml" --workers 2 --threads 1 "$@"
