@@ -1,6 +1,7 @@
 """scripts/carry_runs.py: an unfinished run packed into the checkout, its run folder lost (a new
 session or machine), unpacked and resumed, finishes as the uninterrupted run did."""
 
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -24,10 +25,9 @@ def test_a_packed_run_resumes_in_a_fresh_checkout_as_if_never_stopped(tmp_path, 
     (root / "benchmarks" / "protocols").mkdir(parents=True)
     (root / "benchmarks" / "protocols" / "p.yaml").write_text("name: p\n")
     runs = root / "runs" / "p" / "walker-walk"
-    reference = run_cli("train", "walker-walk", *ARGS, "--out", str(tmp_path / "ref"), "--name", "ref", *tiny_args)
+    # the reference is also the finished run, which is never carried
+    reference = run_cli("train", "walker-walk", *ARGS, "--out", str(runs), "--name", "ref", *tiny_args)
     assert reference.returncode == 0, reference.stderr[-2000:]
-    finished = run_cli("train", "walker-walk", *ARGS, "--out", str(runs), "--name", "done", *tiny_args)
-    assert finished.returncode == 0, finished.stderr[-2000:]
     victim = runs / "victim"
     process = start_cli("train", "walker-walk", *ARGS, "--out", str(runs), "--name", "victim", *tiny_args)
     kill_once_labelled(process, victim, queries=10)
@@ -45,7 +45,8 @@ def test_a_packed_run_resumes_in_a_fresh_checkout_as_if_never_stopped(tmp_path, 
     assert not any(name.split("/")[0] == "tb" for name in names)
 
     # a new session: everything ignored is gone, the committed archive is there
-    subprocess.run(["rm", "-rf", str(root / "runs")], check=True)
+    shutil.copytree(runs / "ref", tmp_path / "ref")
+    shutil.rmtree(root / "runs")
     restored = carry("unpack", root)
     assert restored.returncode == 0, restored.stderr
     assert restored.stdout.startswith(f"restored walker-walk/victim at step {step} ")
@@ -54,7 +55,7 @@ def test_a_packed_run_resumes_in_a_fresh_checkout_as_if_never_stopped(tmp_path, 
 
     resumed = run_cli("train", "--resume", str(victim), "--no-progress")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert_same_summary_and_evaluations(victim, tmp_path / "ref" / "ref")
+    assert_same_summary_and_evaluations(victim, tmp_path / "ref")
 
     repacked = carry("pack", root)
     assert repacked.stdout == f"dropped {archive.relative_to(root)}: the run has finished\n"
