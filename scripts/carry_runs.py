@@ -15,6 +15,10 @@ TensorBoard events, which the resumed run writes anew. It drops archives of runs
 finished since. ``unpack`` puts an archive back under ``runs/PROTOCOL/TASK/RUN`` unless the
 folder there is finished or holds a checkpoint at least as new, so it never moves a run back.
 The checkpoint is the run's exact state: a carried run resumes as if it had never stopped.
+
+An archive is mostly incompressible (network weights, Adam moments, float observations): 8-15 MiB
+for a cpu-mini run, and git keeps every version. So ``pack`` carries only runs whose checkpoint
+holds at least ``--min-minutes`` (20) of run time; restarting a shorter one costs less than that.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 ARCHIVE_SUFFIX = ".tar.xz"
 LEFT_OUT = {"tb"}  # TensorBoard events: large, rewritten by the resumed run
+MIN_MINUTES = 20.0
 
 
 def checkpoint_step(run: Path) -> int:
@@ -49,19 +54,37 @@ def unfinished_runs(runs_root: Path) -> list[Path]:
     )
 
 
+def _latest_checkpoint(run: Path) -> Path:
+    return run / "checkpoints" / (run / "checkpoints" / "LATEST").read_text().strip()
+
+
+def recorded_minutes(run: Path) -> float:
+    """The run time the newest checkpoint holds (the loop's ``wall_time``), in minutes."""
+    import torch  # only here: unpack needs no torch
+
+    state = torch.load(_latest_checkpoint(run) / "state.pt", map_location="cpu", weights_only=False)
+    return float(state["loop"].get("wall_time", 0.0)) / 60
+
+
 def _archive_members(run: Path) -> list[Path]:
-    latest = (run / "checkpoints" / "LATEST").read_text().strip()
+    latest = _latest_checkpoint(run).name
     members = [p for p in run.iterdir() if p.name not in LEFT_OUT | {"checkpoints"}]
     return [*members, run / "checkpoints" / "LATEST", run / "checkpoints" / latest]
 
 
-def pack(root: Path, protocol: str) -> list[Path]:
-    """Archive the unfinished runs of ``runs/PROTOCOL``; drop archives of finished runs."""
+def pack(root: Path, protocol: str, min_minutes: float = MIN_MINUTES) -> list[Path]:
+    """Archive the unfinished runs of ``runs/PROTOCOL`` that hold ``min_minutes`` of run time;
+    drop archives of finished runs."""
     runs_root, carried = root / "runs" / protocol, root / "benchmarks" / "results" / protocol / "unfinished"
     finished_logs = root / "benchmarks" / "results" / protocol / "runs"
     written = []
     for run in unfinished_runs(runs_root):
         relative = run.relative_to(runs_root)
+        minutes = recorded_minutes(run)
+        if minutes < min_minutes:
+            print(f"not carried: {relative} at step {checkpoint_step(run)} ({minutes:.1f} min of run time, "
+                  f"under --min-minutes {min_minutes:g})")
+            continue
         archive = carried / relative.parent / f"{relative.name}{ARCHIVE_SUFFIX}"
         archive.parent.mkdir(parents=True, exist_ok=True)
         partial = archive.with_name(f".{archive.name}.partial")
@@ -109,12 +132,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("action", choices=["pack", "unpack"])
     parser.add_argument("protocol", help="a protocol file's name: benchmarks/protocols/PROTOCOL.yaml")
+    parser.add_argument("--min-minutes", type=float, default=MIN_MINUTES,
+                        help=f"pack: carry only runs whose checkpoint holds this much run time (default {MIN_MINUTES:g})")
     parser.add_argument("--root", type=Path, default=ROOT, help="the checkout (default: this script's)")
     args = parser.parse_args(argv)
     if not (args.root / "benchmarks" / "protocols" / f"{args.protocol}.yaml").is_file():
         print(f"carry_runs.py: protocol: no benchmarks/protocols/{args.protocol}.yaml", file=sys.stderr)
         return 2
-    (pack if args.action == "pack" else unpack)(args.root, args.protocol)
+    if args.action == "pack":
+        pack(args.root, args.protocol, args.min_minutes)
+    else:
+        unpack(args.root, args.protocol)
     return 0
 
 

@@ -13,9 +13,9 @@ from tests.conftest import cli_env, kill_once_labelled, run_cli, start_cli
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "carry_runs.py"
 
 
-def carry(action, root, protocol="p"):
+def carry(action, root, *args, protocol="p"):
     return subprocess.run(
-        [sys.executable, str(SCRIPT), action, protocol, "--root", str(root)], capture_output=True, text=True,
+        [sys.executable, str(SCRIPT), action, protocol, "--root", str(root), *args], capture_output=True, text=True,
         env=cli_env(), timeout=120,
     )
 
@@ -34,7 +34,13 @@ def test_a_packed_run_resumes_in_a_fresh_checkout_as_if_never_stopped(tmp_path, 
     step = int((victim / "checkpoints" / "LATEST").read_text().removeprefix("ckpt-"))
     assert 0 < step < 900 and (victim / "tb").is_dir()
 
-    packed = carry("pack", root)
+    # a run that holds a few seconds of run time costs less to restart than to carry
+    skipped = carry("pack", root)
+    assert skipped.returncode == 0, skipped.stderr
+    assert skipped.stdout.startswith(f"not carried: walker-walk/victim at step {step} (")
+    assert skipped.stdout.endswith(" min of run time, under --min-minutes 20)\n")
+    assert not (root / "benchmarks" / "results" / "p" / "unfinished").exists()
+    packed = carry("pack", root, "--min-minutes", "0")
     assert packed.returncode == 0, packed.stderr
     archive = root / "benchmarks" / "results" / "p" / "unfinished" / "walker-walk" / "victim.tar.xz"
     assert packed.stdout.startswith(f"packed walker-walk/victim at step {step}: ")
@@ -57,7 +63,7 @@ def test_a_packed_run_resumes_in_a_fresh_checkout_as_if_never_stopped(tmp_path, 
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert_same_summary_and_evaluations(victim, tmp_path / "ref")
 
-    repacked = carry("pack", root)
+    repacked = carry("pack", root, "--min-minutes", "0")
     assert repacked.stdout == f"dropped {archive.relative_to(root)}: the run has finished\n"
     assert not archive.exists()
     assert carry("unpack", root).stdout == ""
