@@ -29,6 +29,8 @@ import sys
 import tarfile
 from pathlib import Path
 
+from reedrl.experiments.rundir import RunDirectory
+
 ROOT = Path(__file__).resolve().parent.parent
 ARCHIVE_SUFFIX = ".tar.xz"
 LEFT_OUT = {"tb"}  # TensorBoard events: large, rewritten by the resumed run
@@ -37,12 +39,7 @@ MIN_MINUTES = 20.0
 
 def checkpoint_step(run: Path) -> int:
     """The step of the checkpoint ``checkpoints/LATEST`` names, 0 when there is none."""
-    try:
-        name = (run / "checkpoints" / "LATEST").read_text().strip()
-    except OSError:
-        return 0
-    step = name.removeprefix("ckpt-")
-    return int(step) if step.isdigit() else 0
+    return RunDirectory(run, config=None).latest_checkpoint_step()  # reads only the folder
 
 
 def unfinished_runs(runs_root: Path) -> list[Path]:
@@ -60,7 +57,7 @@ def _latest_checkpoint(run: Path) -> Path:
 
 def recorded_minutes(run: Path) -> float:
     """The run time the newest checkpoint holds (the loop's ``wall_time``), in minutes."""
-    import torch  # only here: unpack needs no torch
+    import torch
 
     state = torch.load(_latest_checkpoint(run) / "state.pt", map_location="cpu", weights_only=False)
     return float(state["loop"].get("wall_time", 0.0)) / 60
