@@ -15,6 +15,7 @@ from reedrl.experiments.sweep import (
     estimate_compute,
     expand,
     log_path,
+    recorded_run_time,
     run_state,
 )
 from reedrl.interfaces.cli import main
@@ -331,3 +332,22 @@ def test_the_dry_run_estimates_the_compute_left_from_the_finished_runs_of_each_k
     RunDirectory.open(half.directory).write_summary({"steps": 50000, "wall_time_s": 1.0})
     states = {name: run_state(run) for name, run in runs.items()}
     assert describe_estimate(estimate_compute(runs.values(), states), 2) is None  # nothing left
+
+
+def test_the_estimate_counts_cpu_time_per_thread_so_a_paused_run_does_not_inflate_it(tmp_path):
+    data = copy.deepcopy(SPEC)
+    data["grid"] = grid(method=["sac"], feedback=None, teacher=None, seed=[0, 1, 2, 3])
+    runs = {r.name: r for r in expand(SweepSpec.from_dict(data), tmp_path / "out", threads=2)}
+
+    def finish(seed: int, **times: float) -> None:
+        run = runs[f"walker-walk/sac-s{seed}"]
+        RunDirectory.create(run.directory, run.config).write_summary({"steps": 50000, **times})
+
+    finish(0, wall_time_s=3000.0, cpu_time_s=1200.0)  # paused for half its wall time: 600 s per thread
+    finish(1, wall_time_s=500.0, cpu_time_s=1400.0)  # more CPU per thread than wall: the wall time counts
+    finish(2, wall_time_s=800.0)  # no CPU time recorded (resumed from an older checkpoint)
+    states = {name: run_state(run) for name, run in runs.items()}
+    estimate = estimate_compute(runs.values(), states)
+    assert estimate.estimated == ("walker-walk/sac-s3",)
+    assert estimate.seconds == pytest.approx(600.0)  # the median of 600, 500 and 800
+    assert recorded_run_time(runs["walker-walk/sac-s0"].directory, None) == 3000.0  # thread count unknown

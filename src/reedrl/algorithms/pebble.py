@@ -49,6 +49,7 @@ from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
 from reedrl.rewards.rune import RuneBonus
 from reedrl.teachers.base import Teacher
+from reedrl.utils.clock import LoopClock
 from reedrl.utils.rng import derive_seed
 
 
@@ -67,6 +68,10 @@ class LoopState:
     last_eval_return: float = math.nan
     last_eval_success: float = math.nan
     wall_time: float = 0.0
+    """Seconds of wall clock in the loop, resumes included (``reedrl.utils.clock.LoopClock``)."""
+    cpu_time: float = 0.0
+    """Process CPU seconds in the loop, resumes included; NaN when resumed from a checkpoint
+    that did not record it."""
 
 
 @dataclass
@@ -132,11 +137,11 @@ class PebbleLoop:
         frame: np.ndarray | None = None  # the frame of obs, for a pixel reward model
         episode_return = 0.0
         episode_success = 0.0
-        started = time.perf_counter() - s.wall_time
+        clock = LoopClock(s.wall_time, s.cpu_time)
         while s.step < cfg.steps:
             # ---------------------------------------------------- episode boundary
             if obs is None:
-                s.wall_time = time.perf_counter() - started
+                s.wall_time, s.cpu_time = clock.read()
                 self._maybe_evaluate()
                 if s.step - s.last_checkpoint_step >= cfg.checkpoint_every:
                     s.last_checkpoint_step = s.step
@@ -216,7 +221,7 @@ class PebbleLoop:
                 self.emit("episode", s, {"episode_return": episode_return, "episode_success": episode_success})
                 obs = None
 
-        s.wall_time = time.perf_counter() - started
+        s.wall_time, s.cpu_time = clock.read()
         self._maybe_evaluate(final=True)
         return s
 

@@ -60,6 +60,7 @@ from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
 from reedrl.rewards.rune import RuneBonus
 from reedrl.teachers.base import Teacher
+from reedrl.utils.clock import LoopClock
 from reedrl.utils.rng import derive_seed
 from reedrl.utils.running_stats import RunningMeanStd
 from reedrl.utils.threads import torch_threads
@@ -84,6 +85,10 @@ class PrefPPOState:
     last_eval_return: float = math.nan
     last_eval_success: float = math.nan
     wall_time: float = 0.0
+    """Seconds of wall clock in the loop, resumes included (``reedrl.utils.clock.LoopClock``)."""
+    cpu_time: float = 0.0
+    """Process CPU seconds in the loop, resumes included; NaN when resumed from a checkpoint
+    that did not record it."""
 
 
 class ObservationNormalizer:
@@ -223,13 +228,13 @@ class PrefPPOLoop:
     def run(self) -> PrefPPOState:
         p, s, cfg = self.parts, self.state, self.config
         n, horizon = cfg.prefppo.num_envs, cfg.ppo.n_steps
-        started = time.perf_counter() - s.wall_time
+        clock = LoopClock(s.wall_time, s.cpu_time)
         # Every env at an episode start: a clean boundary (a resumed run restarts the episodes
         # its checkpoint was taken at the start of).
         obs = self._reset(np.ones(n, dtype=bool), restart=s.step > 0)
         clean = True
         while s.step < cfg.steps:
-            s.wall_time = time.perf_counter() - started
+            s.wall_time, s.cpu_time = clock.read()
             self._maybe_evaluate()
             if clean and s.step - s.last_checkpoint_step >= cfg.checkpoint_every:
                 s.last_checkpoint_step = s.step
@@ -255,7 +260,7 @@ class PrefPPOLoop:
                 self._feedback_session(first=True)
                 p.agent.reset_value_head()  # B-Pref policy.reset_value(): the final value layer only
                 p.phase_states = None  # the k-NN reference set is needed no more
-        s.wall_time = time.perf_counter() - started
+        s.wall_time, s.cpu_time = clock.read()
         self._maybe_evaluate(final=True)
         return s
 

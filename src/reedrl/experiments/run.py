@@ -275,8 +275,9 @@ def _restore(parts: LoopComponents | PrefPPOComponents, saved: dict[str, Any]) -
             parts.phase_states.load_state_dict(saved["phase_states"])
         elif parts.phase_states is not None:  # checkpointed after the unsupervised phase
             parts.phase_states = None
-        return PrefPPOState(**saved["loop"])
-    return LoopState(**saved["loop"])
+    # A checkpoint written before the loops recorded CPU time: its count so far is unknown.
+    loop = {"cpu_time": math.nan, **saved["loop"]}
+    return PrefPPOState(**loop) if isinstance(parts, PrefPPOComponents) else LoopState(**loop)
 
 
 class _Progress:
@@ -400,6 +401,7 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
         "feedback_labelled": state.feedback_labelled,
         "reward_accuracy": None if math.isnan(state.reward_accuracy) else state.reward_accuracy,
         "wall_time_s": state.wall_time,
+        "cpu_time_s": None if math.isnan(state.cpu_time) else state.cpu_time,
         "wall_time_this_session_s": time.perf_counter() - wall_start,
         "device": str(parts.device),
     }

@@ -410,30 +410,31 @@ def run_kind(name: str) -> str:
 
 
 def estimate_compute(runs: Iterable[SweepRun], states: Mapping[str, str]) -> ComputeEstimate:
-    """What the unfinished ``runs`` still cost: each is the median ``wall_time_s`` of the
-    finished runs of its kind (same task, method, feedback, teacher and extra axes; any seed),
-    times the share of its steps not yet checkpointed. The wall times are those the runs
-    recorded, on whatever machine and load they had, so this is an estimate for the same
-    conditions, not a promise."""
+    """What the unfinished ``runs`` still cost: each is the median run time of the finished
+    runs of its kind (same task, method, feedback, teacher and extra axes; any seed), times the
+    share of its steps not yet checkpointed. A finished run's time is its CPU time per torch
+    thread where its summary has one and its thread count is set (capped at its wall time), else
+    its wall time: CPU time leaves out the time a run was paused or waited for a core. Either is
+    what the run took on its machine, so this is an estimate for the same machine, not a promise."""
     runs = list(runs)
-    walls: dict[str, list[float]] = {}
+    times: dict[str, list[float]] = {}
     for run in runs:
         if states[run.name] == "done":
-            wall = _recorded_wall_time(run.directory)
-            if wall is not None:
-                walls.setdefault(run_kind(run.name), []).append(wall)
+            seconds = recorded_run_time(run.directory, run.config.threads)
+            if seconds is not None:
+                times.setdefault(run_kind(run.name), []).append(seconds)
     seconds, estimated, unknown = 0.0, [], []
     for run in runs:
         if states[run.name] == "done":
             continue
-        kind = walls.get(run_kind(run.name))
+        kind = times.get(run_kind(run.name))
         if not kind:
             unknown.append(run.name)
             continue
         left = 1.0 - min(RunDirectory(run.directory, run.config).latest_checkpoint_step(), run.config.steps) / run.config.steps
         seconds += statistics.median(kind) * left
         estimated.append(run.name)
-    return ComputeEstimate(seconds, tuple(estimated), tuple(unknown), sum(len(v) for v in walls.values()))
+    return ComputeEstimate(seconds, tuple(estimated), tuple(unknown), sum(len(v) for v in times.values()))
 
 
 def describe_estimate(estimate: ComputeEstimate, workers: int | None) -> str | None:
@@ -446,7 +447,8 @@ def describe_estimate(estimate: ComputeEstimate, workers: int | None) -> str | N
         per_worker = f", about {hours / workers:.1f} h with {workers} workers" if workers and workers > 1 else ""
         parts.append(
             f"about {hours:.1f} h of run time for {_runs(len(estimate.estimated))}{per_worker} (each: the median "
-            f"wall time of the finished runs of its kind, {estimate.finished} in all, less the share its checkpoint holds)"
+            f"run time of the finished runs of its kind, {estimate.finished} in all, CPU time per thread where recorded, "
+            f"less the share its checkpoint holds)"
         )
     if estimate.unknown:
         shown = ", ".join(estimate.unknown[:3]) + (", ..." if len(estimate.unknown) > 3 else "")
@@ -459,12 +461,20 @@ def _runs(count: int) -> str:
     return f"{count} run" if count == 1 else f"{count} runs"
 
 
-def _recorded_wall_time(directory: Path) -> float | None:
+def recorded_run_time(directory: Path, threads: int | None) -> float | None:
+    """A finished run's running time from its summary: ``cpu_time_s / threads`` capped at
+    ``wall_time_s`` where both are recorded and ``threads`` is known, else ``wall_time_s``;
+    None when the summary has neither."""
     try:
-        wall = json.loads((directory / SUMMARY_FILE).read_text()).get("wall_time_s")
+        summary = json.loads((directory / SUMMARY_FILE).read_text())
+        wall, cpu = summary.get("wall_time_s"), summary.get("cpu_time_s")
     except (OSError, ValueError, AttributeError):
         return None
-    return float(wall) if isinstance(wall, int | float) and wall > 0 else None
+    if not (isinstance(wall, int | float) and wall > 0):
+        return None
+    if threads and isinstance(cpu, int | float) and cpu > 0:
+        return min(float(wall), cpu / threads)
+    return float(wall)
 
 
 def log_path(root: Path, run: SweepRun) -> Path:
