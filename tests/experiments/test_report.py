@@ -592,6 +592,29 @@ def test_a_labelled_plain_pebble_is_the_baseline(tmp_path):
     assert report.aggregates.improvement.cell(row, "reed").mean == pytest.approx(0.0)
 
 
+def test_reed_is_also_compared_with_pebble_on_the_saf_network(tmp_path):
+    """PEBBLE + SAF (REED's reward network, no auxiliary task) is the architecture control: the
+    methods on the SAF network get a second improvement row against it."""
+    write_run(tmp_path, "sac-s0", sac(seed=0), [100.0, 100.0, 100.0])
+    for seed in range(3):
+        write_run(tmp_path, f"pebble-s{seed}", pebble(seed=seed), [60.0 + seed] * 3)
+        write_run(tmp_path, f"saf-s{seed}", pebble(seed=seed, **{"reward.network": "saf"}), [30.0 + seed] * 3)
+        write_run(tmp_path, f"reed-s{seed}", pebble(seed=seed, aux="reed-contrastive"), [45.0 + seed] * 3)
+        write_run(tmp_path, f"rune-s{seed}", pebble(seed=seed, bonus="rune"), [50.0 + seed] * 3)
+    report = build_report(tmp_path)
+    improvement = report.aggregates.improvement
+    control = ("dmc/walker-walk", 500, "oracle", "PEBBLE+SAF")
+    assert improvement.rows == [("dmc/walker-walk", 500, "oracle", "PEBBLE"), control]
+    assert improvement.cell(improvement.rows[0], "REED (contrastive)").mean == pytest.approx(0.0)  # below PEBBLE
+    assert improvement.cell(control, "REED (contrastive)").mean == pytest.approx(1.0)  # above its control
+    assert improvement.text(control, "PEBBLE+SAF") == "n/a"
+    # PEBBLE and RUNE use the base network: PEBBLE + SAF is not their control
+    assert improvement.cell(control, "PEBBLE") is None and improvement.cell(control, "PEBBLE+RUNE") is None
+    out = tmp_path / "report"
+    write_report(report, out)
+    assert "### Probability of improvement over PEBBLE, and over PEBBLE+SAF for the methods on the SAF network" in (out / "report.md").read_text()
+
+
 # --------------------------------------------------------------------------- feedback spent
 def _set_config(path, **pebble_fields):
     """Edit a written run's config.json as another reedrl version would have written it."""

@@ -1023,12 +1023,19 @@ BASELINES = {"pebble": BASELINE_METHOD, "prefppo": PREFPPO_BASELINE_METHOD}
 """Per family (the learned runs' ``algo``), the method the probability of improvement compares with."""
 
 
-def baseline_methods(runs: list[Run], family: str = "pebble") -> dict[tuple, str]:
+CONTROL_METHOD = "PEBBLE+SAF"
+"""The architecture control: PEBBLE on the SAF reward network (REED's) without an auxiliary task.
+The methods on the SAF network get a second improvement row against it, which separates their
+effect from the network's."""
+
+
+def baseline_methods(runs: list[Run], family: str = "pebble", name: str | None = None) -> dict[tuple, str]:
     """Per condition, the method the probability of improvement of ``family``'s methods
-    (``pebble``, ``prefppo``) compares with: the one named PEBBLE (PrefPPO), else the only
-    labelled method whose config is plain PEBBLE (PrefPPO: no auxiliary task, base reward network
-    on state, no bonus). A condition with none, or several, has no baseline."""
-    name = BASELINES[family]
+    (``pebble``, ``prefppo``) compares with: the one named ``name`` (default: the family's
+    baseline, PEBBLE or PrefPPO), else the only labelled method whose derived name is ``name``
+    (for PEBBLE: no auxiliary task, base reward network on state, no bonus). A condition with
+    none, or several, has no baseline."""
+    name = BASELINES[family] if name is None else name
     found: dict[tuple, set[str]] = defaultdict(set)
     for run in runs:
         if run.kind == "learned" and run.algo == family and method_name(_unlabelled(run.config)) == name:
@@ -1042,6 +1049,15 @@ def baseline_methods(runs: list[Run], family: str = "pebble") -> dict[tuple, str
     return out
 
 
+def saf_network_methods(runs: list[Run]) -> set[str]:
+    """PEBBLE's methods whose reward model is the SAF network (REED, the image-aug ablation,
+    PEBBLE + SAF itself): those :data:`CONTROL_METHOD` is the architecture control of."""
+    return {
+        run.method for run in runs
+        if run.kind == "learned" and run.algo == "pebble" and (run.config.get("reward") or {}).get("network") == "saf"
+    }
+
+
 @dataclass
 class Aggregates:
     """The rliable statistics of the per-run normalised returns, per condition and method."""
@@ -1050,12 +1066,15 @@ class Aggregates:
     """IQM and mean with 95% intervals: rows (task, feedback, teacher, statistic)."""
     improvement: Table
     """P(method > baseline) with 95% intervals: rows (task, feedback, teacher, baseline), a
-    PEBBLE row with PEBBLE's methods and a PrefPPO row with PrefPPO's."""
+    PEBBLE row with PEBBLE's methods, a PEBBLE+SAF row with the methods on the SAF network
+    (where the condition has PEBBLE+SAF runs) and a PrefPPO row with PrefPPO's."""
     profiles: dict[tuple, dict[str, Profile]]
     """Per condition, each method's performance profile."""
     without_baseline: list[tuple] = field(default_factory=list)
     """(task, feedback, teacher, baseline name): conditions whose PEBBLE (PrefPPO) methods have no,
     or no single, PEBBLE (PrefPPO) method to compare with: no improvement row for them."""
+    control_rows: list[tuple] = field(default_factory=list)
+    """The rows of ``improvement`` against the architecture control (:data:`CONTROL_METHOD`)."""
 
 
 def aggregate_tables(
@@ -1093,6 +1112,13 @@ def aggregate_tables(
         ),
     )
     baseline_text = "(PEBBLE; PrefPPO for PrefPPO's methods)" if has_prefppo else "(PEBBLE)"
+    controls = baseline_methods(runs, "pebble", CONTROL_METHOD)
+    saf_methods = saf_network_methods(runs)
+    control_text = (
+        f" The methods on the SAF reward network are also compared with {CONTROL_METHOD} (that network without an "
+        "auxiliary task), which separates their effect from the network's."
+        if any(control in per_condition.get(c, {}) for c, control in controls.items()) else ""
+    )
     improvement = Table(
         title="Probability of improvement", row_fields=("task", "feedback", "teacher", "baseline"),
         column_field="method", intervals=True,
@@ -1100,13 +1126,14 @@ def aggregate_tables(
             f"Probability that a run of the method has a higher normalised return than a run of the baseline {baseline_text} "
             f"of the same condition, with its 95% bootstrap confidence interval ({reps} resamples of each method's seeds; "
             "rliable). 0.5: no difference by rank; an interval containing 0.5 cannot tell the two apart. n/a: the "
-            "baseline itself, or fewer than two seeds."
+            f"baseline itself, or fewer than two seeds.{control_text}"
         ),
     )
     estimates.columns = improvement.columns = columns
     baselines = {family: baseline_methods(runs, family) for family in BASELINES}
     profiles: dict[tuple, dict[str, Profile]] = {}
     without_baseline: list[tuple] = []
+    control_rows: list[tuple] = []
     for condition in conditions:
         methods = per_condition[condition]
         for statistic in ("IQM", "Mean"):
@@ -1128,15 +1155,22 @@ def aggregate_tables(
             if baseline is None or baseline not in members:
                 without_baseline.append((*condition, name))
                 continue
-            row = (*condition, baseline)
-            improvement.rows.append(row)
-            for method, values in members.items():
-                if method == baseline or values.size < 2 or members[baseline].size < 2:
-                    improvement.cells[(row, method)] = Cell.unavailable(values.size, interval=True)
-                    continue
-                interval = report_stats.probability_of_improvement(values, members[baseline], (*condition, method, baseline), reps)
-                improvement.cells[(row, method)] = Cell.estimate(interval, values.size)
-    return Aggregates(estimates, improvement, profiles, without_baseline)
+            compared = [(baseline, members)]
+            control = controls.get(condition) if family == "pebble" else None
+            if control in members:
+                compared.append((control, {m: v for m, v in members.items() if m in saf_methods}))
+                control_rows.append((*condition, control))
+            for against, methods_compared in compared:
+                row = (*condition, against)
+                improvement.rows.append(row)
+                for method, values in methods_compared.items():
+                    if method == against or values.size < 2 or members[against].size < 2:
+                        improvement.cells[(row, method)] = Cell.unavailable(values.size, interval=True)
+                        continue
+                    key = (*condition, method, against)
+                    interval = report_stats.probability_of_improvement(values, members[against], key, reps)
+                    improvement.cells[(row, method)] = Cell.estimate(interval, values.size)
+    return Aggregates(estimates, improvement, profiles, without_baseline, control_rows)
 
 
 def reuse_table(scores: dict[tuple, Cell], runs: list[Run]) -> Table | None:

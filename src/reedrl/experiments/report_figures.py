@@ -178,15 +178,19 @@ def _condition_title(condition: tuple) -> str:
     return f"{task}, feedback {format_feedback(feedback)}, {teacher}"
 
 
-def _plot_intervals(ax: plt.Axes, cells: list[tuple[str, Cell | None]], colours: dict[str, tuple]) -> None:
-    """Horizontal intervals (rliable's interval-estimate plot): one line per method, top down."""
+def _plot_intervals(
+    ax: plt.Axes, cells: list[tuple[str, Cell | None]], colours: dict[str, tuple], labels: list[str] | None = None
+) -> None:
+    """Horizontal intervals (rliable's interval-estimate plot): one line per method, top down,
+    coloured by method and named by ``labels`` (default: the method)."""
     for y, (method, cell) in enumerate(reversed(cells)):
         if cell is None or not cell.available:
             continue
         if not (math.isnan(cell.low) or math.isnan(cell.high)):
             ax.plot([cell.low, cell.high], [y, y], color=colours[method], linewidth=6, alpha=0.5, solid_capstyle="butt")
         ax.plot([cell.mean], [y], marker="|", markersize=14, color="black")
-    ax.set_yticks(range(len(cells)), [method for method, _ in reversed(cells)], fontsize=8)
+    names = [method for method, _ in cells] if labels is None else labels
+    ax.set_yticks(range(len(cells)), list(reversed(names)), fontsize=8)
     ax.set_ylim(-0.7, len(cells) - 0.3)
     ax.grid(alpha=0.3, axis="x")
 
@@ -218,9 +222,11 @@ def plot_aggregates(report: Report, stem: Path) -> list[Path]:
             ax.text(0.5, 0.5, f"no {baseline} runs to compare with", ha="center", va="center", fontsize=8)
             ax.set_axis_off()
             continue
-        # one baseline row per family (PEBBLE, PrefPPO), each holding its family's methods
-        others = [(m, row) for m in methods for row in rows if m != row[3] and improvement.cell(row, m) is not None]
-        _plot_intervals(ax, [(m, improvement.cell(row, m)) for m, row in others], colours)
+        # one baseline row per family (PEBBLE, PrefPPO), each holding its family's methods, and
+        # the architecture control's row (PEBBLE+SAF) holding the methods on the SAF network
+        others = [(m, row) for row in rows for m in methods if m != row[3] and improvement.cell(row, m) is not None]
+        labels = [f"{m} vs {row[3]}" for m, row in others] if len(rows) > 1 else None
+        _plot_intervals(ax, [(m, improvement.cell(row, m)) for m, row in others], colours, labels)
         ax.axvline(0.5, color="grey", linestyle="--", linewidth=1)
         ax.set_xlim(0, 1)
         ax.set_title(f"P(method > {' / '.join(row[3] for row in rows)})", fontsize=8)

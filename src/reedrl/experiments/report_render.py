@@ -230,6 +230,9 @@ def aggregate_lines(aggregates: Aggregates, figures: dict[str, list[Path]], pref
     if aggregates.improvement.rows:
         families = {row[3] in prefppo for row in aggregates.improvement.rows}
         over = " and ".join(name for name, family in (("PEBBLE", False), ("PrefPPO", True)) if family in families)
+        controls = sorted({row[3] for row in aggregates.control_rows})
+        if controls:
+            over += f", and over {' / '.join(controls)} for the methods on the SAF network"
         lines += [f"### Probability of improvement over {over}", "", aggregates.improvement.caption, "",
                   to_markdown(aggregates.improvement)]
     lines += ["### Performance profiles", "",
