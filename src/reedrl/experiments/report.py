@@ -1112,13 +1112,6 @@ def aggregate_tables(
         ),
     )
     baseline_text = "(PEBBLE; PrefPPO for PrefPPO's methods)" if has_prefppo else "(PEBBLE)"
-    controls = baseline_methods(runs, "pebble", CONTROL_METHOD)
-    saf_methods = saf_network_methods(runs)
-    control_text = (
-        f" The methods on the SAF reward network are also compared with {CONTROL_METHOD} (that network without an "
-        "auxiliary task), which separates their effect from the network's."
-        if any(control in per_condition.get(c, {}) for c, control in controls.items()) else ""
-    )
     improvement = Table(
         title="Probability of improvement", row_fields=("task", "feedback", "teacher", "baseline"),
         column_field="method", intervals=True,
@@ -1126,11 +1119,12 @@ def aggregate_tables(
             f"Probability that a run of the method has a higher normalised return than a run of the baseline {baseline_text} "
             f"of the same condition, with its 95% bootstrap confidence interval ({reps} resamples of each method's seeds; "
             "rliable). 0.5: no difference by rank; an interval containing 0.5 cannot tell the two apart. n/a: the "
-            f"baseline itself, or fewer than two seeds.{control_text}"
+            "baseline itself, or fewer than two seeds."
         ),
     )
     estimates.columns = improvement.columns = columns
     baselines = {family: baseline_methods(runs, family) for family in BASELINES}
+    controls, saf_methods = baseline_methods(runs, "pebble", CONTROL_METHOD), saf_network_methods(runs)
     profiles: dict[tuple, dict[str, Profile]] = {}
     without_baseline: list[tuple] = []
     control_rows: list[tuple] = []
@@ -1170,6 +1164,11 @@ def aggregate_tables(
                     key = (*condition, method, against)
                     interval = report_stats.probability_of_improvement(values, members[against], key, reps)
                     improvement.cells[(row, method)] = Cell.estimate(interval, values.size)
+    if control_rows:
+        improvement.caption += (
+            f" The methods on the SAF reward network are also compared with {CONTROL_METHOD} (that network without an "
+            "auxiliary task), which separates their effect from the network's."
+        )
     return Aggregates(estimates, improvement, profiles, without_baseline, control_rows)
 
 
