@@ -33,6 +33,8 @@ if [ "$protocol" = cpu-mini-spr ]; then copy_logs benchmarks/results/cpu-mini/ru
 # SAC returns ~25), a ratio of ~6 that would dominate a 10-point curve.
 .venv/bin/python -m reedrl report "$logs" --method-names derived --out "$out"
 .venv/bin/python -m reedrl report "$logs" --method-names derived --out "$out/from-10k" --from-step 10000
+# The same statistics of each run's final evaluation (its final return over SAC's there).
+.venv/bin/python -m reedrl report "$logs" --method-names derived --out "$out/final" --final-evaluation
 .venv/bin/python - "$protocol" "$out" <<'PY'
 import json, os, platform, sys, time
 from pathlib import Path
@@ -58,7 +60,8 @@ cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text(
 ```bash
 bash scripts/run-cpu-mini.sh {protocol}     # reedrl sweep benchmarks/protocols/{protocol}.yaml --workers 2 --threads 1
 bash scripts/report-cpu-mini.sh {protocol}  # copies the finished runs' logs to {out}/runs, then
-                                    # reedrl report {out}/runs --method-names derived --out {out}  (and --from-step 10000 into {out}/from-10k)
+                                    # reedrl report {out}/runs --method-names derived --out {out}  (and --from-step 10000 into {out}/from-10k,
+                                    # --final-evaluation into {out}/final)
 ```
 
 - runs: {len(done)} finished of {len(runs)} started (the protocol has {protocol_size}{reference}); unfinished runs are not in the tables

@@ -20,7 +20,9 @@ def committed_text_files(folder: Path) -> list[Path]:
 
 
 @pytest.mark.parametrize("protocol", PROTOCOLS)
-@pytest.mark.parametrize("subdir, extra", [(".", []), ("from-10k", ["--from-step", "10000"])])
+@pytest.mark.parametrize(
+    "subdir, extra", [(".", []), ("from-10k", ["--from-step", "10000"]), ("final", ["--final-evaluation"])]
+)
 def test_cpu_protocol_tables_regenerate_identically(protocol, subdir, extra, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(REPO)
     results = RESULTS / protocol

@@ -472,6 +472,26 @@ def test_from_step_drops_the_early_points_that_dominate_short_runs(tmp_path):
     assert late.mean == pytest.approx(0.5)
 
 
+def test_final_evaluation_scores_each_run_by_its_last_shared_evaluation(tmp_path):
+    # A run that stopped early is scored at its own last evaluation, not at the reference's.
+    write_run(tmp_path, "sac-s0", sac(seed=0), [10.0, 100.0, 100.0])
+    write_run(tmp_path, "pebble-s0", pebble(seed=0), [60.0, 50.0, 80.0])
+    write_run(tmp_path, "pebble-s1", pebble(seed=1), [60.0, 30.0], steps=STEPS[:2])
+    final = build_report(tmp_path, final_evaluation=True)
+    cell = final.main.cell(("dmc/walker-walk", 500), "PEBBLE")
+    assert cell.n == 2 and cell.mean == pytest.approx((0.8 + 0.3) / 2)
+    assert "at each run's final evaluation" in final.main.caption
+    assert "final evaluation" not in build_report(tmp_path).main.caption
+
+
+def test_final_evaluation_and_from_step_are_refused_together(tmp_path):
+    write_run(tmp_path, "sac-s0", sac(seed=0), [10.0, 100.0, 100.0])
+    with pytest.raises(ConfigError, match="--final-evaluation.*--from-step"):
+        build_report(tmp_path, final_evaluation=True, from_step=STEPS[1])
+    result = run_cli("report", str(tmp_path), "--final-evaluation", "--from-step", "10000")
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1 and "--from-step" in result.stderr
+
+
 # --------------------------------------------------------------------------- rliable aggregates
 def test_iqm_is_the_25_percent_trimmed_mean():
     from scipy.stats import trim_mean

@@ -825,10 +825,11 @@ class Table:
 
 def _learned_scores(
     runs: list[Run], references: dict[str, dict[str, Curve]], problems: list[str], from_step: int = 0,
-    prefppo_reference: str = "ppo",
+    prefppo_reference: str = "ppo", final_evaluation: bool = False,
 ) -> dict[tuple, Cell]:
     """Normalised return Cell per (task, feedback, teacher, method) of learned and reuse runs,
-    over the evaluation steps >= ``from_step`` that the run and its reference share.
+    over the evaluation steps >= ``from_step`` that the run and its reference share (with
+    ``final_evaluation``: the last of them only, the run's final return over the reference's).
     ``references``: per ground-truth algo (``sac``, ``ppo``), its mean curve per task; each run
     is divided by its :func:`reference_algo`'s (a run without one is left out: noted already)."""
     groups: dict[tuple, list[Run]] = defaultdict(list)
@@ -845,6 +846,8 @@ def _learned_scores(
                 continue
             common, run_index, ref_index = np.intersect1d(run.steps, reference.steps, return_indices=True)
             late = common >= from_step
+            if final_evaluation and late.any():
+                late = common == common[late].max()
             common, run_index, ref_index = common[late], run_index[late], ref_index[late]
             if common.size == 0:
                 problems.append(
@@ -869,6 +872,7 @@ def _span(steps: np.ndarray) -> str:
 def main_table(
     scores: dict[tuple, Cell], teacher: str | None, exclude: Iterable[str] = (), from_step: int = 0,
     include: Iterable[str] | None = None, reference: str = REFERENCE_METHOD, title: str = "Normalised returns",
+    final_evaluation: bool = False,
 ) -> Table:
     """Paper Table 1: rows (task, feedback), one column per learned-reward method (but those in
     ``exclude``: the reuse runs, PrefPPO's methods; only those in ``include`` when given: the
@@ -884,6 +888,7 @@ def main_table(
             f"Mean (s.d.) over seeds of the normalised return (paper Eq. 6) with the {teacher} teacher, "
             f"relative to {reference} on the ground-truth reward of the same task"
             + (f", over the evaluation steps from {from_step}" if from_step else "")
+            + (", at each run's final evaluation (its last step in common with the reference)" if final_evaluation else "")
             + ". The best result of each row is in bold."
         ),
     )
@@ -1296,7 +1301,7 @@ class Report:
 
 def build_report(
     root: Path, teacher: str | None = None, strict: bool = False, include_unfinished: bool = False, from_step: int = 0,
-    prefppo_reference: str = "ppo", method_names: str = "label",
+    prefppo_reference: str = "ppo", method_names: str = "label", final_evaluation: bool = False,
 ) -> Report:
     """Discover the runs under ``root`` and compute every table.
 
@@ -1306,7 +1311,12 @@ def build_report(
     ``strict``: a missing reference or a run that cannot be normalised raises ReportError
     instead of being noted. ``prefppo_reference``: ``ppo`` (default) normalises PrefPPO's methods
     by PPO on the ground truth of the same task, ``sac`` by SAC (PEBBLE's are always by SAC).
+    ``final_evaluation``: every normalised return (tables, aggregates, probability of
+    improvement) is taken at each run's last evaluation in common with its reference instead of
+    over the curve (Eq. 6): a statistic of the final returns.
     """
+    if final_evaluation and from_step:
+        raise ConfigError("--final-evaluation and --from-step: give one (the final evaluation is a single step)")
     if prefppo_reference not in PREFPPO_REFERENCES:
         raise UnknownNameError("PrefPPO reference", prefppo_reference, PREFPPO_REFERENCES)
     runs, notes = discover_runs(Path(root), include_unfinished, method_names)
@@ -1321,7 +1331,7 @@ def build_report(
         normalised_tasks = {r.task for r in runs if r.kind != "reference" and reference_algo(r, prefppo_reference) == algo}
         missing[algo] = [task for task in sorted(normalised_tasks, key=task_key) if task not in curves[algo]]
         problems += [missing_reference_note(task, name) for task in missing[algo]]
-    scores = _learned_scores(runs, curves, problems, from_step, prefppo_reference)
+    scores = _learned_scores(runs, curves, problems, from_step, prefppo_reference, final_evaluation)
     if strict and problems:
         raise ReportError("; ".join(problems))
     notes = problems + notes + _mixed_family_notes(runs)
@@ -1347,10 +1357,12 @@ def build_report(
     main_prefppo = None
     if prefppo:
         main_prefppo = main_table(scores, teacher, reused, from_step, include=prefppo,
-                                  reference=REFERENCE_ALGOS[prefppo_reference], title="Normalised returns of PrefPPO")
+                                  reference=REFERENCE_ALGOS[prefppo_reference], title="Normalised returns of PrefPPO",
+                                  final_evaluation=final_evaluation)
     return Report(
         root=Path(root), runs=runs, notes=notes, teacher=teacher, teachers=teachers, references=references,
-        missing_references=missing["sac"], scores=scores, main=main_table(scores, teacher, reused | prefppo, from_step),
+        missing_references=missing["sac"], scores=scores, main=main_table(scores, teacher, reused | prefppo, from_step,
+                                                                              final_evaluation=final_evaluation),
         final=final_return_table(runs, teacher),
         by_teacher=teacher_table(scores, teachers, reused, apart=prefppo) if len(teachers) > 1 else None,
         stability=stability_table(runs), reuse=reuse_table(scores, runs),

@@ -98,6 +98,9 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("--include-unfinished", action="store_true", help="also report runs without summary.json")
     report.add_argument("--from-step", type=int, default=0, metavar="STEP",
                         help="normalised returns over the evaluation steps >= STEP only (default: all, as Eq. 6)")
+    report.add_argument("--final-evaluation", action="store_true",
+                        help="normalised returns at each run's last evaluation only (its final return over the "
+                             "reference's there), for every table and statistic; not with --from-step")
     report.add_argument("--prefppo-reference", choices=("ppo", "sac"), default="ppo",
                         help="what PrefPPO's methods are normalised by: PPO on the ground truth (default, the same agent) or SAC")
     report.add_argument("--method-names", choices=("label", "derived"), default="label",
@@ -210,7 +213,7 @@ def _report_runs(args: argparse.Namespace) -> int:
 
     report = build_report(Path(args.runs_dir), teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished,
                           from_step=args.from_step, prefppo_reference=args.prefppo_reference,
-                          method_names=args.method_names)
+                          method_names=args.method_names, final_evaluation=args.final_evaluation)
     out = Path(args.out) if args.out else Path(args.runs_dir) / "report"
     write_report(report, out)
     print(f"{len(report.runs)} runs reported: {out / 'report.md'}")
