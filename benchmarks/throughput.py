@@ -460,7 +460,9 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     SURF: one iteration = 128 labelled + 512 unlabelled pairs of 60 steps (l 50 + 2 w), 3 members
     of 3 x 256; the run takes sum_k ceil(1000 * 50 k / 128) = 21,489 iterations ([SURF] README
     walker reward_update 1000), each costed at the full-pool size (an upper bound: the first
-    sessions' batches are smaller). MRN: one bilevel update (the outer loss through a
+    sessions' batches are smaller); timed beside the same iteration as one whole batch and with
+    r_hat on every stored step (``surf.rows=stored``, SURF's code; the default computes only the
+    steps its losses read). MRN: one bilevel update (the outer loss through a
     differentiable SGD step of the critic, P = 50) plus the relabel of the buffer that follows it;
     the run takes one every 1000 steps from 11k while feedback remains (180, the last session at
     190k), the relabel costed at the mean buffer size then (100k)."""
@@ -482,10 +484,12 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     surf = SURFConfig(reward_update=1000)
     stored = surf.stored_length(SEGMENT)
     trainer = SURFRewardTrainer(ensemble, reward_config, surf, SEGMENT, np.random.default_rng(0))
-    # The same iteration in one pass over the whole batch (micro-batches of all 640 pairs): the
-    # default's ratio to it is measured in the same interleaved rounds.
+    # The same iteration in one pass over the whole batch (micro-batches of all 640 pairs), and
+    # with r_hat on every stored step (surf.rows=stored, SURF's code): the default's ratios to
+    # them are measured in the same interleaved rounds.
     whole_config = replace(reward_config, micro_batch_size=128 * surf.mu)
     whole_batch = SURFRewardTrainer(ensemble, whole_config, surf, SEGMENT, np.random.default_rng(0))
+    stored_rows = SURFRewardTrainer(ensemble, reward_config, replace(surf, rows="stored"), SEGMENT, np.random.default_rng(0))
 
     def pairs(count: int) -> tuple[torch.Tensor, torch.Tensor]:
         obs = rng.standard_normal((2 * count, stored, OBS_DIM), dtype=np.float32)
@@ -503,23 +507,34 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     bt = PreferenceRewardTrainer(ensemble, reward_config, rng=np.random.default_rng(0))
     bilevel = BilevelUpdate(MRNConfig(num_meta_steps=1000), PebbleConfig(), sac, ensemble, bt, preferences)
     buffer = filled_buffer(100_000, rng)
-    sac_seconds, surf_seconds, surf_whole_seconds, bilevel_seconds, relabel = interleaved_best_seconds([
+    sac_seconds, surf_seconds, surf_whole_seconds, surf_stored_seconds, bilevel_seconds, relabel = interleaved_best_seconds([
         lambda: agent.update(batch, 0, return_metrics=False), lambda: trainer.iteration(labelled, targets, pool),
-        lambda: whole_batch.iteration(labelled, targets, pool),
+        lambda: whole_batch.iteration(labelled, targets, pool), lambda: stored_rows.iteration(labelled, targets, pool),
         lambda: bilevel.update(agent, batch), lambda: buffer.relabel(ensemble.predict),
     ], device, rounds=2 if min_time < 2 else 4)
     run_sac_seconds = 500_000 * sac_seconds
 
-    rows = 2 * (128 + 512) * stored  # reward_flops_per_transition counts the 3 members
+    # reward_flops_per_transition counts the 3 members. Every stored step, forward and backward:
+    # the reference's work (surf.rows=stored). The default's: the expected crop steps (mean
+    # length l) forward and backward, and the unlabelled pairs' centre steps outside their crop
+    # forward only (expected count over the crop's length and start).
+    train_flops, forward_flops = (reward_flops_per_transition(reward_config, forward_only=f) for f in (False, True))
+    stored_flops = 2 * (128 + 512) * stored * train_flops
+    outside = np.mean([len(set(range(surf.window, stored - surf.window)) - set(range(start, start + length)))
+                       for length in range(SEGMENT - surf.crop_range, SEGMENT + surf.crop_range + 1)
+                       for start in range(stored - length + 1)])
+    needed_flops = 2 * (128 + 512) * SEGMENT * train_flops + 2 * 512 * outside * forward_flops
     iterations = sum(surf.num_iterations(50 * k) for k in range(1, 11))
     surf_total = iterations * surf_seconds
-    record("surf_iteration_walker", surf_seconds, rows * reward_flops_per_transition(reward_config, forward_only=False),
+    record("surf_iteration_walker", surf_seconds, needed_flops,
            labelled_batch=128, unlabelled_batch=512, stored_steps=stored, run_iterations=iterations, run_seconds=surf_total,
            share_of_run_pct=100.0 * surf_total / (surf_total + run_sac_seconds), sac_update_seconds=sac_seconds,
-           micro_batch_pairs=micro_batch_pairs(reward_config, device, 640), speedup_vs_whole_batch=surf_whole_seconds / surf_seconds)
-    record("surf_iteration_walker_whole_batch", surf_whole_seconds,
-           rows * reward_flops_per_transition(reward_config, forward_only=False), labelled_batch=128, unlabelled_batch=512,
-           stored_steps=stored, micro_batch_pairs=640)
+           micro_batch_pairs=micro_batch_pairs(reward_config, device, 640), speedup_vs_whole_batch=surf_whole_seconds / surf_seconds,
+           speedup_vs_stored_rows=surf_stored_seconds / surf_seconds, rows=surf.rows)
+    record("surf_iteration_walker_whole_batch", surf_whole_seconds, needed_flops, labelled_batch=128, unlabelled_batch=512,
+           stored_steps=stored, micro_batch_pairs=640, rows=surf.rows)
+    record("surf_iteration_walker_stored_rows", surf_stored_seconds, stored_flops, labelled_batch=128, unlabelled_batch=512,
+           stored_steps=stored, micro_batch_pairs=micro_batch_pairs(reward_config, device, 640), rows="stored")
     # bilevel_due: from step 11k while feedback remains; the 10th session, at 190k, spends the
     # budget before that step's update (total_feedback counts it), so 11k ... 189k.
     meta_steps = len(range(11_000, 190_000, 1000))

@@ -126,11 +126,48 @@ def test_micro_batches_give_the_whole_batch_update(micro: int) -> None:
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.parametrize("micro", [3, 10_000])
+def test_the_needed_rows_give_the_reference_update_with_fewer_rows(micro: int) -> None:
+    """surf.rows=needed (r_hat on the crops with gradient, the rest of the centre without) is
+    the reference's update (r_hat on every stored step, surf.rows=stored): the same draws, losses,
+    kept shares and parameters up to float summation order, from fewer rows."""
+    results = []
+    for rows in ("needed", "stored"):
+        surf = trainer(seed=4, labelled_batch=40, mu=2, tau=0.55, rows=rows)
+        surf.config = dataclasses.replace(surf.config, micro_batch_size=micro)
+        counted = []
+        forward = surf.ensemble.members_forward
+
+        def counting(obs, actions, forward=forward, counted=counted):
+            counted.append(obs.shape[0] * obs.shape[1])
+            return forward(obs, actions)
+
+        surf.ensemble.members_forward = counting  # type: ignore[method-assign]
+        metrics = surf.train(*pairs(60, 9), unlabelled=pairs(200, 10)[:4])
+        results.append((metrics, [p.detach().clone() for p in surf.ensemble.parameters()], surf.rng.integers(1 << 30), sum(counted)))
+    (needed, needed_params, needed_draw, needed_rows), (stored, stored_params, stored_draw, stored_rows) = results
+    assert needed_draw == stored_draw
+    assert needed.keys() == stored.keys()
+    for key, value in stored.items():
+        assert needed[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
+    assert 0.0 < stored["surf/pseudo_kept"] < 1.0  # both masked and kept pairs
+    for p, q in zip(needed_params, stored_params, strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+    # Crops of 6-10 of the 12 stored steps (mean 8) and the centre's 8: well under the 12 per segment.
+    assert needed_rows < 0.85 * stored_rows, (needed_rows, stored_rows)
+
+
+def test_surf_rows_must_be_a_known_choice() -> None:
+    with pytest.raises(ConfigError, match="surf.rows: expected one of needed, stored"):
+        SURFConfig(rows="all")
+
+
 def test_labelled_and_unlabelled_logits_are_sums_over_their_crops_only() -> None:
     # The cropped logits of both kinds of pair: a per-step reward that is large outside a crop
     # would change an uncropped sum, so each logit must equal the member's rewards summed over
     # its own crop, with the crop's length in [l - c, l + c] and shorter than the stored S.
-    surf = trainer()
+    # The reference path (surf.rows=stored), which the default is held equal to above.
+    surf = trainer(rows="stored")
     labelled, unlabelled = pairs(20, 0), pairs(40, 1)
     device_labelled, device_pool = surf._device_pairs(*labelled[:4]), surf._device_pairs(*unlabelled[:4])
     calls = []

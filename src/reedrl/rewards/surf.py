@@ -31,6 +31,9 @@ from reedrl.utils.rng import require_generator
 
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 
+SURF_ROWS = ("needed", "stored")
+"""Choices of :attr:`SURFConfig.rows`."""
+
 
 @dataclass(frozen=True)
 class SURFConfig:
@@ -79,7 +82,16 @@ class SURFConfig:
     (``train_PEBBLE_semi_dataaug.py::learn_reward``; no early stop). Code default 200; the
     [SURF] README uses 1000 for DMC walker and 20 for MetaWorld hammer."""
 
+    rows: str = "needed"
+    """Which stored steps the reward is computed on, engineering only: ``needed`` (default) the
+    steps a loss reads, each crop with gradient and, for unlabelled pairs, the rest of the
+    centre without (about 15% fewer products with [45, 55] crops of 60 steps); ``stored`` every
+    stored step with gradient, as SURF's code does (the reference). The same update up to float
+    summation order (tests/rewards/test_surf_trainer.py)."""
+
     def __post_init__(self) -> None:
+        if self.rows not in SURF_ROWS:
+            raise ConfigError(f"surf.rows: expected one of {', '.join(SURF_ROWS)}, got {self.rows!r}")
         positive = ("mu", "inv_label_ratio", "labelled_batch", "unlabelled_capacity", "reward_update")
         for name in positive:
             _check_int(f"surf.{name}", getattr(self, name), minimum=1)
@@ -188,20 +200,14 @@ def pseudo_labels(
 
     if isinstance(step_r1, torch.Tensor):
         assert isinstance(step_r2, torch.Tensor)
-        with torch.no_grad():
-            returns = torch.stack(
-                [
-                    step_r1.detach()[..., window : stored - window].sum(dim=-1),
-                    step_r2.detach()[..., window : stored - window].sum(dim=-1),
-                ],
-                dim=-1,
-            )  # (E, N, 2)
-            if not returns.is_floating_point():
-                returns = returns.float()
-            confidence = torch.softmax(returns, dim=-1).amax(dim=-1)
-            # ``>=`` makes ties go to the first segment (class 0 -> label 1.0).
-            labels_t = (returns[..., 0] >= returns[..., 1]).to(returns.dtype)
-            return labels_t, confidence >= tau
+        returns = torch.stack(
+            [
+                step_r1.detach()[..., window : stored - window].sum(dim=-1),
+                step_r2.detach()[..., window : stored - window].sum(dim=-1),
+            ],
+            dim=-1,
+        )  # (E, N, 2)
+        return confident_labels(returns, tau)
 
     r1 = np.asarray(step_r1, dtype=np.float64)[..., window : stored - window].sum(axis=-1)
     r2 = np.asarray(step_r2, dtype=np.float64)[..., window : stored - window].sum(axis=-1)
@@ -209,6 +215,20 @@ def pseudo_labels(
     confidence = 0.5 * (1.0 + np.tanh(0.5 * np.abs(r1 - r2)))
     labels_np = (r1 >= r2).astype(np.float64)
     return labels_np, confidence >= tau
+
+
+def confident_labels(returns: torch.Tensor, tau: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`pseudo_labels` from the centre returns ``(..., 2)`` ``[R1, R2]`` (detached):
+    ``(labels, keep)`` of shape ``(...)``, labels ``1.0`` where ``R1 >= R2``, keep where
+    ``max softmax([R1, R2]) >= tau``."""
+    with torch.no_grad():
+        returns = returns.detach()
+        if not returns.is_floating_point():
+            returns = returns.float()
+        confidence = torch.softmax(returns, dim=-1).amax(dim=-1)
+        # ``>=`` makes ties go to the first segment (class 0 -> label 1.0).
+        labels = (returns[..., 0] >= returns[..., 1]).to(returns.dtype)
+        return labels, confidence >= tau
 
 
 def unlabelled_loss(

@@ -12,6 +12,12 @@ where member e's labelled (unlabelled) minibatch is the next ``labelled_batch``
 crop length per pair is shared by both segments with independent starts (fresh masks every
 member, iteration and batch), and y~ / keep are member e's own pseudo-labels from its forward
 pass on the un-augmented centre (``max p >= tau``), recomputed at every iteration.
+
+The reference code computes r_hat on every stored step with gradient (``surf.rows=stored``,
+:meth:`SURFRewardTrainer._cropped_logits`); the default ``surf.rows=needed``
+(:meth:`SURFRewardTrainer._needed_logits`) computes it, with gradient, only on the crops' steps,
+and without gradient on the centre steps outside an unlabelled pair's crops: the same losses and
+gradients, with about 15% fewer products at the paper's [45, 55] crops of 60 steps.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from reedrl.errors import ConfigError
 from reedrl.nn import optim
 from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.losses import preference_accuracy_counts
-from reedrl.rewards.surf import SURFConfig, pseudo_labels, temporal_crop_masks, unlabelled_loss
+from reedrl.rewards.surf import SURFConfig, confident_labels, pseudo_labels, temporal_crop_masks, unlabelled_loss
 from reedrl.rewards.trainer import micro_batch_pairs
 from reedrl.utils.rng import require_generator
 
@@ -135,11 +141,11 @@ class SURFRewardTrainer:
         # The draws in the reference order (labelled indices, their crops, unlabelled indices,
         # their crops) before any forward pass, so micro-batching cannot change them.
         index = self._next_indices("labelled", num_pairs, min(surf.labelled_batch, num_pairs))  # (E, b)
-        masks = self._crop_masks(index, device)
+        masks = self._crop_masks(index)
         if pool is not None:
             size = pool[0].shape[1]
             u_index = self._next_indices("unlabelled", size, min(surf.labelled_batch * surf.mu, size))
-            u_masks = self._crop_masks(u_index, device)
+            u_masks = self._crop_masks(u_index)
         sup_target = targets[torch.from_numpy(index).to(device)]  # (E, b)
         self.optimizer.zero_grad(set_to_none=True)
         # The supervised CE against [y, 1 - y] (0.5 = equal) is the masked loss with every pair kept.
@@ -154,7 +160,7 @@ class SURFRewardTrainer:
         self,
         pairs: tuple[torch.Tensor, torch.Tensor],
         index: np.ndarray,
-        masks: tuple[torch.Tensor, torch.Tensor],
+        masks: tuple[np.ndarray, np.ndarray],
         targets: torch.Tensor | None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Backward of the masked CE on the cropped pairs ``index`` ``(E, b)``, in micro-batches
@@ -164,17 +170,25 @@ class SURFRewardTrainer:
         weight 1; None: member e's own pseudo-labels from its per-step rewards on the
         un-augmented centre, kept at ``max p >= tau``, weight ``lambda_u``. Returns the detached
         loss and kept share."""
-        surf, batch = self.surf, index.shape[1]
-        loss_sum, kept_sum = torch.zeros((), device=masks[0].device), torch.zeros((), device=masks[0].device)
-        micro = micro_batch_pairs(self.config, self.ensemble.device, batch)
+        surf, batch, device = self.surf, index.shape[1], self.ensemble.device
+        loss_sum, kept_sum = torch.zeros((), device=device), torch.zeros((), device=device)
+        micro = micro_batch_pairs(self.config, device, batch)
         for start in range(0, batch, micro):
             chunk = slice(start, min(start + micro, batch))
-            logits, (r1, r2) = self._cropped_logits(pairs, index[:, chunk], (masks[0][:, chunk], masks[1][:, chunk]))
+            crops = (masks[0][:, chunk], masks[1][:, chunk])
+            if surf.rows == "stored":
+                float_crops = tuple(torch.from_numpy(m).to(device, torch.float32) for m in crops)
+                logits, (r1, r2) = self._cropped_logits(pairs, index[:, chunk], float_crops)  # type: ignore[arg-type]
+                centre = None if targets is not None else pseudo_labels(r1, r2, surf.window, surf.tau)
+            else:
+                logits, returns = self._needed_logits(pairs, index[:, chunk], crops, centre=targets is None)
+                centre = None if returns is None else confident_labels(returns, surf.tau)
             if targets is not None:
                 labels, weight = targets[:, chunk], 1.0
                 keep = torch.ones_like(labels, dtype=torch.bool)
             else:
-                (labels, keep), weight = pseudo_labels(r1, r2, surf.window, surf.tau), surf.lambda_u
+                assert centre is not None
+                (labels, keep), weight = centre, surf.lambda_u
             loss = unlabelled_loss(logits, labels, keep, weight)
             share = (chunk.stop - chunk.start) / batch
             (loss * share).backward()
@@ -182,11 +196,11 @@ class SURFRewardTrainer:
             kept_sum += keep.float().mean() * share
         return loss_sum, kept_sum
 
-    def _crop_masks(self, index: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fresh crops for the pairs ``index`` ``(E, b)``: float masks ``(E, b, S)`` of each side."""
+    def _crop_masks(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh crops for the pairs ``index`` ``(E, b)``: bool masks ``(E, b, S)`` of each side."""
         members, batch = index.shape
         mask_1, mask_2 = temporal_crop_masks(members * batch, self.stored_length, self.segment_length, self.surf.crop_range, self.rng)
-        return tuple(torch.from_numpy(m.reshape(members, batch, -1)).to(device, torch.float32) for m in (mask_1, mask_2))  # type: ignore[return-value]
+        return mask_1.reshape(members, batch, -1), mask_2.reshape(members, batch, -1)
 
     # ------------------------------------------------------------------ pieces
     def _device_pairs(self, obs_1: np.ndarray, act_1: np.ndarray, obs_2: np.ndarray, act_2: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -237,6 +251,64 @@ class SURFRewardTrainer:
         r1, r2 = step_rewards[:, :batch], step_rewards[:, batch:]
         logits = torch.stack([(r1 * masks[0]).sum(-1), (r2 * masks[1]).sum(-1)], dim=-1)
         return logits, (r1, r2)
+
+    def _needed_logits(
+        self, pairs: tuple[torch.Tensor, torch.Tensor], index: np.ndarray, crops: tuple[np.ndarray, np.ndarray], centre: bool
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """:meth:`_cropped_logits` computing only the steps a loss reads: member e's rewards,
+        with gradient, on the steps of its crops ``crops`` (bool ``(E, b, S)`` of each side) of
+        its pairs ``index[e]``, summed per crop into logits ``(E, b, 2)``; with ``centre``, also
+        its centre returns ``(E, b, 2)`` (detached), the crop's steps inside the centre plus the
+        centre steps outside the crop, computed without gradient (None without ``centre``)."""
+        obs, act = pairs
+        members, batch = index.shape
+        stored, window = self.stored_length, self.surf.window
+        segments = 2 * batch  # side 1's pairs, then side 2's, as _cropped_logits stacks them
+        # Flat row (in obs viewed as (2 N S, ...)) of step 0 of each segment, (E, 2b).
+        first_rows = np.concatenate([index, index + obs.shape[1]], axis=1) * stored
+        flat_obs, flat_act = obs.reshape(-1, *obs.shape[3:]), act.reshape(-1, act.shape[-1])
+        selected = np.concatenate(crops, axis=1)  # (E, 2b, S)
+        rows, segment, steps = self._packed_rows(selected, first_rows)
+        rewards = self.ensemble.members_forward(flat_obs[rows], flat_act[rows])  # (E, T)
+        logits = self._segment_sums(rewards, segment, segments)
+        if not centre:
+            return logits, None
+        in_centre = ((steps >= window) & (steps < stored - window)).to(rewards.dtype)
+        returns = self._segment_sums(rewards.detach() * in_centre, segment, segments)
+        in_centre_steps = np.zeros(stored, dtype=bool)
+        in_centre_steps[window : stored - window] = True
+        rest = in_centre_steps & ~selected
+        if rest.any():
+            rows, segment, _ = self._packed_rows(rest, first_rows)
+            with torch.no_grad():
+                returns = returns + self._segment_sums(self.ensemble.members_forward(flat_obs[rows], flat_act[rows]), segment, segments)
+        return logits, returns
+
+    def _packed_rows(self, selected: np.ndarray, first_rows: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Member e's selected steps (bool ``(E, G, S)`` over its G segments, whose step 0 is flat
+        row ``first_rows[e, g]``) packed into equal-length rows ``(E, T)``: flat row, segment and
+        step of each. A member with fewer than T steps is padded with row 0 of segment G (a
+        dropped slot) and step -1."""
+        members, groups, _ = selected.shape
+        counts = selected.reshape(members, -1).sum(axis=1)
+        width = int(counts.max())
+        rows = np.zeros((members, width), dtype=np.int64)
+        segment = np.full((members, width), groups, dtype=np.int64)
+        steps = np.full((members, width), -1, dtype=np.int64)
+        for member in range(members):
+            group, step = np.nonzero(selected[member])
+            rows[member, : group.size] = first_rows[member, group] + step
+            segment[member, : group.size], steps[member, : group.size] = group, step
+        device = self.ensemble.device
+        return tuple(torch.from_numpy(a).to(device) for a in (rows, segment, steps))  # type: ignore[return-value]
+
+    @staticmethod
+    def _segment_sums(rewards: torch.Tensor, segment: torch.Tensor, segments: int) -> torch.Tensor:
+        """Per-row rewards ``(E, T)`` summed per segment id (slot ``segments`` dropped), as
+        ``(E, b, 2)`` pairs of the first ``b`` and the next ``b`` segments."""
+        sums = rewards.new_zeros(rewards.shape[0], segments + 1).scatter_add(1, segment, rewards)
+        batch = segments // 2
+        return torch.stack([sums[:, :batch], sums[:, batch:segments]], dim=-1)
 
     @torch.no_grad()
     def _centre_accuracy(self, labelled: tuple[torch.Tensor, torch.Tensor], targets: torch.Tensor) -> float:
