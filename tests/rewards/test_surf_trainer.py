@@ -104,38 +104,48 @@ def test_segments_of_the_wrong_length_and_bad_labels_are_refused() -> None:
         trainer().train(obs_1, act_1, obs_2, act_2, np.full(10, np.nan, np.float32))
 
 
+def trained(surf: SURFRewardTrainer) -> tuple[dict[str, float], list[torch.Tensor], int]:
+    """One update on fixed labelled and unlabelled pairs: its metrics, the parameters after it
+    and the trainer's next draw."""
+    metrics = surf.train(*pairs(60, 9), unlabelled=pairs(200, 10)[:4])
+    return metrics, [p.detach().clone() for p in surf.ensemble.parameters()], int(surf.rng.integers(1 << 30))
+
+
+def assert_same_update(one: tuple, other: tuple) -> None:
+    """The same draws, losses, kept shares and parameters up to float summation order."""
+    (metrics, params, draw), (other_metrics, other_params, other_draw) = one, other
+    assert draw == other_draw  # the crop and shuffle draws did not change
+    assert metrics.keys() == other_metrics.keys()
+    for key, value in other_metrics.items():
+        assert metrics[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
+    assert 0.0 < other_metrics["surf/pseudo_kept"] < 1.0  # both masked and kept pairs
+    for p, q in zip(params, other_params, strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+
+
+def surf_with(micro: int, **surf: object) -> SURFRewardTrainer:
+    """A trainer with a labelled batch (40) and an unlabelled one (80 x mu) that small
+    micro-batches do not divide, and a threshold that keeps some pseudo-labels."""
+    made = trainer(seed=4, labelled_batch=40, mu=2, tau=0.55, **surf)
+    made.config = dataclasses.replace(made.config, micro_batch_size=micro)
+    return made
+
+
 @pytest.mark.parametrize("micro", [1, 8, 37])
 def test_micro_batches_give_the_whole_batch_update(micro: int) -> None:
     """Pairs per forward/backward (reward.micro_batch_size) are engineering only: the same
-    draws, losses, kept shares and parameters as one pass over the whole batch (up to float
-    summation order), with a labelled batch (40) and an unlabelled one (80 x mu) that the
-    micro-batch does not divide."""
-    results = []
-    for size in (micro, 10_000):
-        surf = trainer(seed=4, labelled_batch=40, mu=2, tau=0.55)
-        surf.config = dataclasses.replace(surf.config, micro_batch_size=size)
-        metrics = surf.train(*pairs(60, 9), unlabelled=pairs(200, 10)[:4])
-        results.append((metrics, [p.detach().clone() for p in surf.ensemble.parameters()], surf.rng.integers(1 << 30)))
-    (micro_metrics, micro_params, micro_draw), (whole_metrics, whole_params, whole_draw) = results
-    assert micro_draw == whole_draw  # the crop and shuffle draws did not change
-    assert micro_metrics.keys() == whole_metrics.keys()
-    for key, value in whole_metrics.items():
-        assert micro_metrics[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
-    assert 0.0 < whole_metrics["surf/pseudo_kept"] < 1.0  # both masked and kept pairs
-    for p, q in zip(micro_params, whole_params, strict=True):
-        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+    update as one pass over the whole batch."""
+    assert_same_update(trained(surf_with(micro)), trained(surf_with(10_000)))
 
 
 @pytest.mark.parametrize("micro", [3, 10_000])
 def test_the_needed_rows_give_the_reference_update_with_fewer_rows(micro: int) -> None:
     """surf.rows=needed (r_hat on the crops with gradient, the rest of the centre without) is
-    the reference's update (r_hat on every stored step, surf.rows=stored): the same draws, losses,
-    kept shares and parameters up to float summation order, from fewer rows."""
-    results = []
+    the reference's update (r_hat on every stored step, surf.rows=stored), from fewer rows."""
+    results, rows_computed = [], []
     for rows in ("needed", "stored"):
-        surf = trainer(seed=4, labelled_batch=40, mu=2, tau=0.55, rows=rows)
-        surf.config = dataclasses.replace(surf.config, micro_batch_size=micro)
-        counted = []
+        surf = surf_with(micro, rows=rows)
+        counted: list[int] = []
         forward = surf.ensemble.members_forward
 
         def counting(obs, actions, forward=forward, counted=counted):
@@ -143,18 +153,11 @@ def test_the_needed_rows_give_the_reference_update_with_fewer_rows(micro: int) -
             return forward(obs, actions)
 
         surf.ensemble.members_forward = counting  # type: ignore[method-assign]
-        metrics = surf.train(*pairs(60, 9), unlabelled=pairs(200, 10)[:4])
-        results.append((metrics, [p.detach().clone() for p in surf.ensemble.parameters()], surf.rng.integers(1 << 30), sum(counted)))
-    (needed, needed_params, needed_draw, needed_rows), (stored, stored_params, stored_draw, stored_rows) = results
-    assert needed_draw == stored_draw
-    assert needed.keys() == stored.keys()
-    for key, value in stored.items():
-        assert needed[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
-    assert 0.0 < stored["surf/pseudo_kept"] < 1.0  # both masked and kept pairs
-    for p, q in zip(needed_params, stored_params, strict=True):
-        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+        results.append(trained(surf))
+        rows_computed.append(sum(counted))
+    assert_same_update(*results)
     # Crops of 6-10 of the 12 stored steps (mean 8) and the centre's 8: well under the 12 per segment.
-    assert needed_rows < 0.85 * stored_rows, (needed_rows, stored_rows)
+    assert rows_computed[0] < 0.85 * rows_computed[1], rows_computed
 
 
 def test_surf_rows_must_be_a_known_choice() -> None:

@@ -33,7 +33,13 @@ from reedrl.errors import ConfigError
 from reedrl.nn import optim
 from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.losses import preference_accuracy_counts
-from reedrl.rewards.surf import SURFConfig, confident_labels, pseudo_labels, temporal_crop_masks, unlabelled_loss
+from reedrl.rewards.surf import (
+    SURFConfig,
+    confident_labels,
+    pseudo_labels,
+    temporal_crop_masks,
+    unlabelled_loss,
+)
 from reedrl.rewards.trainer import micro_batch_pairs
 from reedrl.utils.rng import require_generator
 
