@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -37,6 +35,7 @@ from reedrl.data.transitions import TransitionBatch
 from reedrl.queries import make_sampler
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble, RewardModelConfig
 from reedrl.utils.device import resolve_device
+from reedrl.utils.machine import describe_machine
 
 OBS_DIM, ACT_DIM = 24, 6  # walker-walk
 SEGMENT = 50
@@ -51,24 +50,8 @@ BPREF_REFERENCE = {
 
 
 def machine() -> dict:
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "logical_cores": os.cpu_count(),
-        "torch_threads": torch.get_num_threads(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "numpy": np.__version__,
-        "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None,
-    }
+    """The machine the figures were measured on (``reedrl.utils.machine``)."""
+    return describe_machine()
 
 
 def sync(device: torch.device) -> None:
@@ -153,6 +136,15 @@ def matmul_peak(device: torch.device, min_time: float) -> float:
         seconds_per_call(lambda: torch.mm(a, b.t(), out=out), device, min_time / 2, rounds=3),
     )
     return 2 * n**3 / best / 1e9
+
+
+def counted_flops(fn: Callable[[], object]) -> int:
+    """Matmul FLOPs of one call of ``fn``, forward and backward, by torch's FLOP counter."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return counter.get_total_flops()
 
 
 def random_batch(batch: int, device: torch.device, rng: np.random.Generator) -> TransitionBatch:
@@ -538,8 +530,12 @@ def baseline_figures(record: Callable[..., None], figures: dict[str, dict], rewa
     # bilevel_due: from step 11k while feedback remains; the 10th session, at 190k, spends the
     # budget before that step's update (total_feedback counts it), so 11k ... 189k.
     meta_steps = len(range(11_000, 190_000, 1000))
+    # The bilevel step's matmuls (with the double backward through the inner SGD step) counted
+    # by torch's FLOP counter on one untimed call, as the hand counts of SAC agree with it
+    # (tests/agents/test_sac.py).
+    bilevel_flops = counted_flops(lambda: bilevel.update(agent, batch))
     mrn_total = meta_steps * (bilevel_seconds + relabel)
-    record("mrn_bilevel_walker", bilevel_seconds, 0.0, batch=512, outer_pairs=50, cost_vs_sac_update=bilevel_seconds / sac_seconds,
+    record("mrn_bilevel_walker", bilevel_seconds, bilevel_flops, batch=512, outer_pairs=50, cost_vs_sac_update=bilevel_seconds / sac_seconds,
            relabel_100k_seconds=relabel, run_meta_steps=meta_steps, run_seconds=mrn_total,
            share_of_run_pct=100.0 * mrn_total / (mrn_total + run_sac_seconds), sac_update_seconds=sac_seconds)
 

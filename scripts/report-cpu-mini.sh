@@ -22,7 +22,7 @@ copy_logs() {  # copy_logs FROM_ROOT [NAME_GLOB]: finished runs' logs into $logs
     run="$(dirname "$summary")"
     dest="$logs/${run#"$root"/}"
     mkdir -p "$dest"
-    for file in config.json eval.csv episodes.csv sessions.csv reward_probe.csv preferences.log summary.json; do
+    for file in config.json eval.csv episodes.csv sessions.csv reward_probe.csv preferences.log sittings.jsonl summary.json; do
       [ -f "$run/$file" ] && cp "$run/$file" "$dest/"
     done
   done
@@ -37,8 +37,10 @@ if [ "$protocol" = cpu-mini-spr ]; then copy_logs benchmarks/results/cpu-mini/ru
 .venv/bin/python -m reedrl report "$logs" --method-names derived --out "$out/final" --final-evaluation
 .venv/bin/python - "$protocol" "$out" <<'PY'
 import json, os, platform, sys, time
+from collections import Counter
 from pathlib import Path
 from reedrl.experiments.sweep import SweepSpec, expand
+from reedrl.utils.machine import cpu_model
 protocol, out = sys.argv[1], Path(sys.argv[2])
 logs = out / "runs"
 # Counted from the committed logs (every finished run, whichever machine made it) plus the
@@ -54,7 +56,18 @@ commits = sorted({json.loads((r / "config.json").read_text()).get("git_commit") 
 hours = sum(json.loads((r / "summary.json").read_text())["wall_time_s"] for r in done.values()) / 3600
 protocol_size = len(expand(SweepSpec.load(Path(f"benchmarks/protocols/{protocol}.yaml"))))
 reference = ", plus cpu-mini's 5 SAC runs as the reference, counted here" if protocol == "cpu-mini-spr" else ""
-cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("model name")), platform.processor())
+cpu = cpu_model()
+# Each run's sittings (start and resumes) name their machine; runs started before sittings were
+# recorded (2026-12-17) have none, and their times may come from either machine kind.
+sittings = Counter()
+unrecorded = 0
+for r in done.values():
+    path = r / "sittings.jsonl"
+    lines = path.read_text().splitlines() if path.is_file() else []
+    unrecorded += not lines
+    sittings.update(json.loads(line)["machine"]["cpu"] for line in lines if line.strip())
+machines = "; ".join(f"{name} ({count} sitting{'s' * (count != 1)})" for name, count in sorted(sittings.items()))
+machines = ", ".join(part for part in (machines, f"{unrecorded} finished runs started before machines were recorded" if unrecorded else "") if part)
 (out / "COMMAND.md").write_text(f"""# {protocol}: how these results were made
 
 ```bash
@@ -66,7 +79,8 @@ bash scripts/report-cpu-mini.sh {protocol}  # copies the finished runs' logs to 
 
 - runs: {len(done)} finished of {len(runs)} started (the protocol has {protocol_size}{reference}); unfinished runs are not in the tables
 - reedrl commits of the runs: {", ".join(c[:12] for c in commits)}
-- machine: {cpu}, {os.cpu_count()} logical cores, {platform.platform()}, Python {platform.python_version()}
+- machines of the finished runs' sittings (each start and resume, recorded since 2026-12-17): {machines or "none finished"}
+- report written on: {cpu}, {os.cpu_count()} logical cores, {platform.platform()}, Python {platform.python_version()}
 - compute: {hours:.2f} h of run wall time summed over the finished runs; with 2 runs at a time (1 thread
   each) that is about {hours / 2:.1f} h of wall time (the sweep ran in several sittings, resuming in between)
 - report written: {time.strftime("%Y-%m-%d %H:%M:%S")}

@@ -219,3 +219,17 @@ def test_update_flops_hand_computed():
     assert sac_update_flops(2, 1, config, actor_update=False) == target + critic
     assert sac_update_flops(2, 1, config) == target + critic + actor
     assert sac_update_flops(2, 1, config, batch_size=10) == 10 * (target + critic + actor)
+
+
+@pytest.mark.parametrize("actor_update", [True, False])
+def test_update_flops_match_what_torch_counts_in_a_real_update(actor_update):
+    """The benchmarks' roofline rests on this count: torch's own FLOP counter (every matmul of
+    the forward and backward passes the update runs) must agree with it exactly."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    config = SACConfig(hidden_units=32, hidden_layers=2, batch_size=16, actor_update_every=1 if actor_update else 2)
+    agent = SACAgent(OBS, ACT, config, generator=torch.Generator().manual_seed(0))
+    batch = make_batch(size=16)
+    with FlopCounterMode(display=False) as counter:
+        agent.update(batch, 1, return_metrics=False)
+    assert counter.get_total_flops() == sac_update_flops(OBS, ACT, config, actor_update=actor_update)

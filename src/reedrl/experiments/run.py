@@ -335,6 +335,7 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
         for filename in ("sessions.csv", PROBE_FILE):
             run_dir.truncate_csv(filename, state.step - 1)
 
+    sitting = run_dir.record_sitting(state.step, resume)
     logger = RunLogger(run_dir.path, purge_step=state.step if resume else None)
     probe = next((h for h in parts.hooks if isinstance(h, RewardProbe)), None)
     bar = _Progress(config, state.step, progress)
@@ -404,6 +405,9 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
         "cpu_time_s": None if math.isnan(state.cpu_time) else state.cpu_time,
         "wall_time_this_session_s": time.perf_counter() - wall_start,
         "device": str(parts.device),
+        # The machine of the sitting that finished the run; sittings.jsonl has every sitting's.
+        "machine": sitting["machine"],
+        "sittings": len(run_dir.sittings()),
     }
     run_dir.write_summary(summary)
     return summary

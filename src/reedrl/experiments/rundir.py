@@ -10,6 +10,7 @@ Layout::
       preferences.log    durable preference dataset (reedrl.data.preferences)
       checkpoints/LATEST name of the newest complete checkpoint folder
       checkpoints/ckpt-000010000/{state.pt, buffer/}
+      sittings.jsonl     one line per start or resume: when, at which step, commit, machine
       summary.json       written when the run finishes
 """
 
@@ -29,8 +30,10 @@ import torch
 from reedrl import __version__
 from reedrl.errors import ReedrlError, RunDirectoryError
 from reedrl.experiments.config import RunConfig
+from reedrl.utils.machine import describe_machine
 
 CONFIG_FILE = "config.json"
+SITTINGS_FILE = "sittings.jsonl"
 MARKER_KEY = "reedrl_run"
 CHECKPOINT_PREFIX = "ckpt-"
 
@@ -174,6 +177,32 @@ class RunDirectory:
             writer.writeheader()
             writer.writerows(kept)
         os.replace(tmp, path)
+
+    # ------------------------------------------------------------------ sittings
+    def record_sitting(self, step: int, resumed: bool) -> dict[str, Any]:
+        """Append this process's sitting (start or resume at ``step``: time, reedrl commit and
+        version, :func:`describe_machine`) to ``sittings.jsonl``, flushed to disk; returns it.
+        A run resumed on another machine, or from another commit, says so here."""
+        record = {
+            "started": time.time(),
+            "step": step,
+            "resumed": resumed,
+            "git_commit": git_commit(),
+            "reedrl": __version__,
+            "machine": describe_machine(),
+        }
+        with open(self.path / SITTINGS_FILE, "a") as f:
+            f.write(json.dumps(record, sort_keys=True) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        return record
+
+    def sittings(self) -> list[dict[str, Any]]:
+        """The recorded sittings, oldest first ([] for runs started before they were recorded)."""
+        path = self.path / SITTINGS_FILE
+        if not path.is_file():
+            return []
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         _fsync_write(self.path / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
