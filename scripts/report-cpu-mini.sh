@@ -63,11 +63,11 @@ sittings = Counter()
 unrecorded = 0
 for r in done.values():
     path = r / "sittings.jsonl"
-    lines = path.read_text().splitlines() if path.is_file() else []
-    unrecorded += not lines
-    sittings.update(json.loads(line)["machine"]["cpu"] for line in lines if line.strip())
+    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    unrecorded += not records or records[0]["resumed"]  # its first sitting(s) predate the records
+    sittings.update(record["machine"]["cpu"] for record in records)
 machines = "; ".join(f"{name} ({count} sitting{'s' * (count != 1)})" for name, count in sorted(sittings.items()))
-machines = ", ".join(part for part in (machines, f"{unrecorded} finished runs started before machines were recorded" if unrecorded else "") if part)
+machines = ", ".join(part for part in (machines, f"{unrecorded} finished runs with sittings before machines were recorded" if unrecorded else "") if part)
 (out / "COMMAND.md").write_text(f"""# {protocol}: how these results were made
 
 ```bash
