@@ -35,6 +35,24 @@ if [ "$protocol" = cpu-mini-spr ]; then copy_logs benchmarks/results/cpu-mini/ru
 .venv/bin/python -m reedrl report "$logs" --method-names derived --out "$out/from-10k" --from-step 10000
 # The same statistics of each run's final evaluation (its final return over SAC's there).
 .venv/bin/python -m reedrl report "$logs" --method-names derived --out "$out/final" --final-evaluation
+if [ "$protocol" = cpu-mini ]; then
+  # cpu-mini's PEBBLE, RUNE and REED runs predate the reset-update fix (ec8c4e9, issue 10 fault
+  # 2); its PEBBLE + SAF, MRN, SURF and combination runs do not. post-fix/ sets the latter
+  # against cpu-mini-spr's PEBBLE and PEBBLE + SAF (10 seeds each: the same configs, REED's
+  # fields aside, run after the fix), with cpu-mini's SAC as the reference. post-fix/RUNS lists
+  # the run directories, so the tables regenerate from them (test_committed_results.py).
+  spr=benchmarks/results/cpu-mini-spr/runs/walker-walk
+  mkdir -p "$out/post-fix"
+  shopt -s nullglob
+  for run in "$logs"/walker-walk/{sac,mrn,surf,reed-contrastive-surf-rune}-* "$spr"/pebble-fb50-* "$spr"/pebble-saf-fb50-*; do
+    if [ -f "$run/summary.json" ]; then echo "$run"; fi
+  done > "$out/post-fix/RUNS"
+  shopt -u nullglob
+  mapfile -t post_fix < "$out/post-fix/RUNS"
+  .venv/bin/python -m reedrl report "${post_fix[@]}" --method-names derived --out "$out/post-fix"
+  .venv/bin/python -m reedrl report "${post_fix[@]}" --method-names derived --out "$out/post-fix/from-10k" --from-step 10000
+  .venv/bin/python -m reedrl report "${post_fix[@]}" --method-names derived --out "$out/post-fix/final" --final-evaluation
+fi
 .venv/bin/python - "$protocol" "$out" <<'PY'
 import json, os, platform, sys, time
 from collections import Counter

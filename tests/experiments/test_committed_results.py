@@ -42,6 +42,26 @@ def test_cpu_protocol_tables_regenerate_identically(protocol, subdir, extra, tmp
     assert {p.name for p in committed_text_files(tmp_path)} == {p.name for p in expected}
 
 
+@pytest.mark.parametrize(
+    "subdir, extra", [(".", []), ("from-10k", ["--from-step", "10000"]), ("final", ["--final-evaluation"])]
+)
+def test_the_post_fix_view_of_cpu_mini_regenerates_from_its_listed_runs(subdir, extra, tmp_path, monkeypatch, capsys):
+    """cpu-mini/post-fix/: the runs of both protocols made after the reset-update fix, listed
+    in its RUNS file, each of them a committed log."""
+    monkeypatch.chdir(REPO)
+    view = RESULTS / "cpu-mini" / "post-fix"
+    if not (view / "RUNS").is_file():
+        pytest.skip("no committed cpu-mini post-fix view in this checkout")
+    runs = (view / "RUNS").read_text().split()
+    assert runs and all((Path(run) / "summary.json").is_file() for run in runs)
+    assert main(["report", *runs, "--method-names", "derived", "--out", str(tmp_path), *extra]) == 0
+    expected = committed_text_files(view / subdir)
+    assert {"normalized_returns.md", "probability_of_improvement.md", "report.md"} <= {p.name for p in expected}
+    for path in expected:
+        assert (tmp_path / path.name).read_text() == path.read_text(), f"{path} differs when regenerated from its runs"
+    assert {p.name for p in committed_text_files(tmp_path)} == {p.name for p in expected}
+
+
 @pytest.mark.parametrize("protocol", PROTOCOLS)
 def test_committed_run_logs_are_not_git_ignored(protocol):
     """The report script writes the logs under benchmarks/results/PROTOCOL/runs/; an ignore rule

@@ -584,7 +584,7 @@ def test_report_aggregates_compare_each_method_with_pebble(report):
 def test_aggregate_tables_are_written_and_reproducible(report, tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
     write_report(report, first, figures=False)
-    write_report(build_report(report.root), second, figures=False)
+    write_report(build_report(report.roots), second, figures=False)
     text = (first / "report.md").read_text()
     assert "## Aggregate statistics (rliable)" in text and "### Probability of improvement over PEBBLE" in text
     assert "| dmc/walker-walk | 500 | oracle | PEBBLE | n/a | **" not in text  # no bold in interval tables
@@ -855,3 +855,37 @@ def test_derived_method_names_replace_sweep_labels_and_keep_distinct_methods_apa
     result = run_cli("report", str(tmp_path), "--method-names", "derived", "--out", str(tmp_path / "out"), timeout=120)
     assert result.returncode == 0, result.stderr
     assert "REED (contrastive) + SURF + RUNE" in (tmp_path / "out" / "normalized_returns.md").read_text()
+
+
+def test_runs_of_several_folders_and_run_directories_are_reported_together(tmp_path):
+    """``reedrl report A B RUN ...``: the SAC reference of one sweep normalises the PEBBLE runs of
+    another, a run directory given itself is one run, and a run reached twice counts once."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    for seed, returns in enumerate(WALKER_SAC):
+        write_run(first, f"walker-sac-s{seed}", sac(seed=seed), returns)
+    write_run(first, "walker-pebble-s0", pebble(seed=0), 0.5 * WALKER_REF)  # left out: not given
+    later = [write_run(second, f"walker-pebble-s{seed}", pebble(seed=seed), ratio * WALKER_REF)
+             for seed, ratio in enumerate([0.6, 0.8])]
+    report = build_report([*sorted(first.glob("walker-sac-*")), second, later[0]])
+    assert report.roots == (first / "walker-sac-s0", first / "walker-sac-s1", second, later[0])
+    assert sorted(r.name for r in report.runs) == sorted(
+        [str(first / "walker-sac-s0"), str(first / "walker-sac-s1"), str(later[0]), str(later[1])])
+    assert report.main.text(("dmc/walker-walk", 500), "PEBBLE") == "0.70 (0.14)"
+    assert not any("same method, condition and seed" in note for note in report.notes)
+    single = build_report(second)  # one folder: names relative to it, as before
+    assert sorted(r.name for r in single.runs) == ["walker-pebble-s0", "walker-pebble-s1"]
+    with pytest.raises(RunDirectoryError, match="no such directory"):
+        build_report([first, tmp_path / "missing"])
+
+
+def test_the_cli_reports_several_folders_and_needs_out_for_them(tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    for seed, returns in enumerate(WALKER_SAC):
+        write_run(first, f"walker-sac-s{seed}", sac(seed=seed), returns)
+    write_run(second, "walker-pebble-s0", pebble(seed=0), 0.5 * WALKER_REF)
+    refused = run_cli("report", str(first), str(second))
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and "--out" in refused.stderr, refused.stderr
+    done = run_cli("report", str(first), str(second), "--out", str(tmp_path / "both"))
+    assert done.returncode == 0, done.stderr
+    text = (tmp_path / "both" / "report.md").read_text()
+    assert text.startswith(f"# reedrl report: {first}, {second}\n") and "3 runs: 2 ground-truth SAC, 1 learned-reward" in text

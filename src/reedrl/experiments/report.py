@@ -459,23 +459,40 @@ def _named_by(config: dict[str, Any], method_names: str) -> dict[str, Any]:
     return config if method_names == "label" else _unlabelled(config)
 
 
-def discover_runs(root: Path, include_unfinished: bool = False, method_names: str = "label") -> tuple[list[Run], list[str]]:
-    """All usable runs under ``root`` and notes on those skipped (and why); ``method_names``:
-    see :data:`METHOD_NAMES`."""
+def as_roots(roots: Path | str | Sequence[Path | str]) -> tuple[Path, ...]:
+    """``roots`` (one folder or run directory, or several) as a tuple of paths."""
+    return (Path(roots),) if isinstance(roots, str | os.PathLike) else tuple(Path(r) for r in roots)
+
+
+def discover_runs(
+    roots: Path | Sequence[Path], include_unfinished: bool = False, method_names: str = "label"
+) -> tuple[list[Run], list[str]]:
+    """All usable runs under ``roots`` (folders searched recursively, or run directories
+    themselves; several are reported together) and notes on those skipped (and why). A run is
+    named by its path relative to the root with one root, else by its path as given; one
+    reached through two roots counts once. ``method_names``: see :data:`METHOD_NAMES`."""
     if method_names not in METHOD_NAMES:
         raise UnknownNameError("method naming", method_names, METHOD_NAMES)
-    root = Path(root)
-    if not root.is_dir():
-        raise RunDirectoryError(f"cannot report {root}: no such directory")
-    paths = find_run_dirs(root)
-    if not paths:
-        raise RunDirectoryError(f"no reedrl runs under {root} (no folder with a reedrl {CONFIG_FILE})")
+    roots = as_roots(roots)
+    if not roots:
+        raise RunDirectoryError("nothing to report: no runs folder given")
+    found: dict[str, tuple[Path, Path]] = {}  # realpath -> (run directory, its root)
+    for root in roots:
+        if not root.is_dir():
+            raise RunDirectoryError(f"cannot report {root}: no such directory")
+        paths = find_run_dirs(root)
+        if not paths:
+            raise RunDirectoryError(f"no reedrl runs under {root} (no folder with a reedrl {CONFIG_FILE})")
+        for path in paths:
+            found.setdefault(os.path.realpath(path), (path, root))
     runs: list[Run] = []
     skipped: dict[str, list[str]] = defaultdict(list)
-    for path in paths:
-        name = str(path.relative_to(root)) if path != root else path.name
+    for path, root in found.values():
+        relative = len(roots) == 1 and path != root
+        name = str(path.relative_to(root)) if relative else (path.name if len(roots) == 1 else str(path))
         try:
             run = load_run(path, root, method_names)
+            run.name = name
         except _Skip as reason:
             skipped[str(reason)].append(name)
             continue
@@ -490,13 +507,13 @@ def discover_runs(root: Path, include_unfinished: bool = False, method_names: st
         for run in runs:
             if len(labels[run.method]) > 1 and run.config.get("label"):
                 run.method = f"{run.method} [{run.config['label']}]"
-    _reuse_feedback_of_sources(runs, root)
+    _reuse_feedback_of_sources(runs, roots)
     runs, duplicates = _drop_duplicate_seeds(runs)
     for name, first in duplicates:
         skipped[f"same method, condition and seed as an earlier run ({first})"].append(name)
     notes = [f"skipped {len(names)} run(s), {reason}: {', '.join(names)}" for reason, names in skipped.items()]
     if not runs:
-        raise RunDirectoryError(f"no usable reedrl runs under {root}: " + "; ".join(notes))
+        raise RunDirectoryError(f"no usable reedrl runs under {', '.join(map(str, roots))}: " + "; ".join(notes))
     unfinished = [r.name for r in runs if not r.finished]
     if unfinished:
         notes.append(f"included {len(unfinished)} unfinished run(s) (--include-unfinished): {', '.join(unfinished)}")
@@ -506,7 +523,7 @@ def discover_runs(root: Path, include_unfinished: bool = False, method_names: st
     return runs, notes
 
 
-def _reuse_feedback_of_sources(runs: list[Run], root: Path) -> None:
+def _reuse_feedback_of_sources(runs: list[Run], roots: Sequence[Path]) -> None:
     """A reuse run whose source run is among ``runs`` takes the feedback its source is grouped
     under, so that both stay in one condition when the source spent less than its budget."""
     by_path: dict[str, Run] = {}
@@ -518,7 +535,7 @@ def _reuse_feedback_of_sources(runs: list[Run], root: Path) -> None:
             continue
         candidates = [Path(run.source_path)]
         if not candidates[0].is_absolute():
-            candidates.append(root / run.source_path)  # as the reuse config named it, relative
+            candidates += [root / run.source_path for root in roots]  # as the reuse config named it, relative
         source = next((by_path[p] for p in map(os.path.realpath, candidates) if p in by_path), None)
         if source is not None:
             run.feedback, run.configured_feedback = source.feedback, source.configured_feedback
@@ -1212,7 +1229,8 @@ def _teacher_key(teacher: str | None) -> tuple:
 class Report:
     """Everything ``reedrl report`` writes, as data."""
 
-    root: Path
+    roots: tuple[Path, ...]
+    """The folders (or run directories) reported, as given."""
     runs: list[Run]
     notes: list[str]
     teacher: str | None
@@ -1300,10 +1318,11 @@ class Report:
 
 
 def build_report(
-    root: Path, teacher: str | None = None, strict: bool = False, include_unfinished: bool = False, from_step: int = 0,
+    roots: Path | Sequence[Path], teacher: str | None = None, strict: bool = False, include_unfinished: bool = False, from_step: int = 0,
     prefppo_reference: str = "ppo", method_names: str = "label", final_evaluation: bool = False,
 ) -> Report:
-    """Discover the runs under ``root`` and compute every table.
+    """Discover the runs under ``roots`` (one folder or several, or run directories:
+    :func:`discover_runs`) and compute every table.
 
     ``method_names``: ``label`` (default) or ``derived`` (:data:`METHOD_NAMES`).
 
@@ -1319,7 +1338,8 @@ def build_report(
         raise ConfigError("--final-evaluation and --from-step: give one (the final evaluation is a single step)")
     if prefppo_reference not in PREFPPO_REFERENCES:
         raise UnknownNameError("PrefPPO reference", prefppo_reference, PREFPPO_REFERENCES)
-    runs, notes = discover_runs(Path(root), include_unfinished, method_names)
+    roots = as_roots(roots)
+    runs, notes = discover_runs(roots, include_unfinished, method_names)
     curves = {
         algo: {task: mean_curve(ref) for task, ref in _by(runs, "task", kind="reference", algo=algo).items()}
         for algo in REFERENCE_ALGOS
@@ -1360,7 +1380,7 @@ def build_report(
                                   reference=REFERENCE_ALGOS[prefppo_reference], title="Normalised returns of PrefPPO",
                                   final_evaluation=final_evaluation)
     return Report(
-        root=Path(root), runs=runs, notes=notes, teacher=teacher, teachers=teachers, references=references,
+        roots=roots, runs=runs, notes=notes, teacher=teacher, teachers=teachers, references=references,
         missing_references=missing["sac"], scores=scores, main=main_table(scores, teacher, reused | prefppo, from_step,
                                                                               final_evaluation=final_evaluation),
         final=final_return_table(runs, teacher),

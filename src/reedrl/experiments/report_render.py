@@ -152,7 +152,7 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
     # the PPO count only where there are PPO runs: a report without them reads as before
     ground_truth = f"{kinds['reference'] - ppo} ground-truth SAC, " + (f"{ppo} ground-truth PPO, " if ppo else "")
     lines = [
-        f"# reedrl report: {report.root}",
+        f"# reedrl report: {', '.join(map(str, report.roots))}",
         "",
         f"{len(runs)} runs: {ground_truth}{kinds['learned']} learned-reward, "
         f"{kinds['reuse']} reward-reuse; tasks: {', '.join(sorted({r.task for r in runs}, key=task_key))}; "

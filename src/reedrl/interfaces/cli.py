@@ -91,8 +91,10 @@ def _parser() -> argparse.ArgumentParser:
     label.add_argument("--export", metavar="FILE.npz", help="write every answered query (as preferences --export) and exit")
 
     report = sub.add_parser("report", help="tables and figures (normalised returns, curves, stability, reuse) of runs")
-    report.add_argument("runs_dir", help="folder searched (recursively) for run directories")
-    report.add_argument("--out", help="output folder (default: RUNS_DIR/report)")
+    report.add_argument("runs_dir", nargs="+", metavar="RUNS",
+                        help="folders searched (recursively) for run directories, or run directories; several are "
+                             "reported together (a run found twice counts once)")
+    report.add_argument("--out", help="output folder (default: RUNS/report; required with several RUNS)")
     report.add_argument("--teacher", help="teacher of the main table and curves (default: oracle, else the most common)")
     report.add_argument("--strict", action="store_true", help="a missing SAC or PPO reference (or unalignable run) is an error")
     report.add_argument("--include-unfinished", action="store_true", help="also report runs without summary.json")
@@ -211,10 +213,12 @@ def _report_runs(args: argparse.Namespace) -> int:
     from reedrl.experiments.report import build_report
     from reedrl.experiments.report_render import write_report
 
-    report = build_report(Path(args.runs_dir), teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished,
+    if len(args.runs_dir) > 1 and not args.out:
+        raise ReedrlError(f"report: --out is required with several RUNS ({len(args.runs_dir)} given)")
+    report = build_report([Path(r) for r in args.runs_dir], teacher=args.teacher, strict=args.strict, include_unfinished=args.include_unfinished,
                           from_step=args.from_step, prefppo_reference=args.prefppo_reference,
                           method_names=args.method_names, final_evaluation=args.final_evaluation)
-    out = Path(args.out) if args.out else Path(args.runs_dir) / "report"
+    out = Path(args.out) if args.out else Path(args.runs_dir[0]) / "report"
     write_report(report, out)
     print(f"{len(report.runs)} runs reported: {out / 'report.md'}")
     for note in report.notes:
