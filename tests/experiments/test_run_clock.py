@@ -20,6 +20,16 @@ def wait_for_checkpoint(run, process, timeout: float = 240) -> None:
         time.sleep(0.02)
 
 
+def killed_after_first_checkpoint(parent, name: str):
+    """A short SAC run started through the CLI and SIGKILLed once it has a checkpoint; its folder."""
+    run = parent / name
+    process = start_cli("train", *ARGS, "--out", str(parent), "--name", name)
+    wait_for_checkpoint(run, process)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    return run
+
+
 def test_a_pause_counts_in_wall_time_but_not_in_cpu_time(tmp_path):
     run = tmp_path / "paused"
     process = start_cli("train", *ARGS, "--out", str(tmp_path), "--name", "paused")
@@ -35,11 +45,7 @@ def test_a_pause_counts_in_wall_time_but_not_in_cpu_time(tmp_path):
 
 
 def test_a_resume_from_a_checkpoint_without_a_cpu_count_reports_it_unknown(tmp_path):
-    run = tmp_path / "old"
-    process = start_cli("train", *ARGS, "--out", str(tmp_path), "--name", "old")
-    wait_for_checkpoint(run, process)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
+    run = killed_after_first_checkpoint(tmp_path, "old")
     checkpoint = run / "checkpoints" / (run / "checkpoints" / "LATEST").read_text().strip()
     saved = torch.load(checkpoint / "state.pt", weights_only=False)
     assert saved["loop"]["cpu_time"] >= 0

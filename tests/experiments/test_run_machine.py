@@ -3,11 +3,10 @@ its summary names the machine that finished it, so run times from different CPUs
 resume across sessions and machine kinds) are never read as if alike."""
 
 import json
-import signal
 
 from reedrl.utils.machine import describe_machine
-from tests.conftest import run_cli, start_cli
-from tests.experiments.test_run_clock import ARGS, wait_for_checkpoint
+from tests.conftest import run_cli
+from tests.experiments.test_run_clock import killed_after_first_checkpoint
 
 
 def sittings(run):
@@ -15,11 +14,7 @@ def sittings(run):
 
 
 def test_each_sitting_records_its_machine_and_the_summary_names_the_last(tmp_path):
-    run = tmp_path / "moved"
-    process = start_cli("train", *ARGS, "--out", str(tmp_path), "--name", "moved")
-    wait_for_checkpoint(run, process)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
+    run = killed_after_first_checkpoint(tmp_path, "moved")
     first = sittings(run)
     assert len(first) == 1 and first[0]["step"] == 0 and first[0]["resumed"] is False
     resumed = run_cli("train", "--resume", str(run), "--no-progress")
@@ -40,11 +35,7 @@ def test_each_sitting_records_its_machine_and_the_summary_names_the_last(tmp_pat
 def test_a_run_resumed_without_a_sittings_file_counts_only_what_it_recorded(tmp_path):
     """Runs started before sittings were recorded have no file: the summary says how many
     sittings it saw, not a guess."""
-    run = tmp_path / "old"
-    process = start_cli("train", *ARGS, "--out", str(tmp_path), "--name", "old")
-    wait_for_checkpoint(run, process)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
+    run = killed_after_first_checkpoint(tmp_path, "old")
     (run / "sittings.jsonl").unlink()
     assert run_cli("train", "--resume", str(run), "--no-progress").returncode == 0
     records = sittings(run)
