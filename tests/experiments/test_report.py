@@ -889,3 +889,7 @@ def test_the_cli_reports_several_folders_and_needs_out_for_them(tmp_path):
     assert done.returncode == 0, done.stderr
     text = (tmp_path / "both" / "report.md").read_text()
     assert text.startswith(f"# reedrl report: {first}, {second}\n") and "3 runs: 2 ground-truth SAC, 1 learned-reward" in text
+    runs = [*sorted(first.iterdir()), *sorted(second.iterdir())]
+    many = run_cli("report", *map(str, runs), str(second), "--out", str(tmp_path / "many"))
+    assert many.returncode == 0, many.stderr
+    assert (tmp_path / "many" / "report.md").read_text().startswith(f"# reedrl report: 4 folders and run directories under {tmp_path}\n")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from collections import Counter
 from collections.abc import Collection
 from pathlib import Path
@@ -144,6 +145,18 @@ def _write_table(table: Table, out: Path, stem: str) -> list[Path]:
     return paths
 
 
+def _describe_roots(roots: tuple[Path, ...]) -> str:
+    """The report's title: its folders as given, or for more than three their count and the
+    folder they share (each run is named by its path in the tables and notes)."""
+    if len(roots) <= 3:
+        return ", ".join(map(str, roots))
+    try:
+        common = os.path.commonpath([str(r) for r in roots]) or "."
+    except ValueError:  # absolute and relative paths mixed
+        return f"{len(roots)} folders and run directories"
+    return f"{len(roots)} folders and run directories under {common}"
+
+
 def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
     """``report.md``: the tables, links to the figures, the references and the notes."""
     runs = report.runs
@@ -152,7 +165,7 @@ def render_markdown(report: Report, figures: dict[str, list[Path]]) -> str:
     # the PPO count only where there are PPO runs: a report without them reads as before
     ground_truth = f"{kinds['reference'] - ppo} ground-truth SAC, " + (f"{ppo} ground-truth PPO, " if ppo else "")
     lines = [
-        f"# reedrl report: {', '.join(map(str, report.roots))}",
+        f"# reedrl report: {_describe_roots(report.roots)}",
         "",
         f"{len(runs)} runs: {ground_truth}{kinds['learned']} learned-reward, "
         f"{kinds['reuse']} reward-reuse; tasks: {', '.join(sorted({r.task for r in runs}, key=task_key))}; "
