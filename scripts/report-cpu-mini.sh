@@ -70,7 +70,12 @@ done = {name: path for name, path in run_dirs(logs).items() if (path / "summary.
 unfinished = {name: path for name, path in run_dirs(f"runs/{protocol}").items()
               if name not in done and not (path / "summary.json").is_file()}
 runs = [*done.values(), *unfinished.values()]
-commits = sorted({json.loads((r / "config.json").read_text()).get("git_commit") or "unknown" for r in runs})
+def sitting_records(run):
+    path = run / "sittings.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+# The commit each run started from, and those it resumed from (recorded since 2026-12-17).
+commits = sorted({json.loads((r / "config.json").read_text()).get("git_commit") or "unknown" for r in runs}
+                 | {s["git_commit"] or "unknown" for r in runs for s in sitting_records(r)})
 hours = sum(json.loads((r / "summary.json").read_text())["wall_time_s"] for r in done.values()) / 3600
 protocol_size = len(expand(SweepSpec.load(Path(f"benchmarks/protocols/{protocol}.yaml"))))
 reference = ", plus cpu-mini's 5 SAC runs as the reference, counted here" if protocol == "cpu-mini-spr" else ""
@@ -80,8 +85,7 @@ cpu = cpu_model()
 sittings = Counter()
 unrecorded = 0
 for r in done.values():
-    path = r / "sittings.jsonl"
-    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    records = sitting_records(r)
     unrecorded += not records or records[0]["resumed"]  # its first sitting(s) predate the records
     sittings.update(record["machine"]["cpu"] for record in records)
 machines = "; ".join(f"{name} ({count} sitting{'s' * (count != 1)})" for name, count in sorted(sittings.items()))
@@ -96,7 +100,7 @@ bash scripts/report-cpu-mini.sh {protocol}  # copies the finished runs' logs to 
 ```
 
 - runs: {len(done)} finished of {len(runs)} started (the protocol has {protocol_size}{reference}); unfinished runs are not in the tables
-- reedrl commits of the runs: {", ".join(c[:12] for c in commits)}
+- reedrl commits the runs started or resumed from: {", ".join(c[:12] for c in commits)}
 - machines of the finished runs' sittings (each start and resume, recorded since 2026-12-17): {machines or "none finished"}
 - report written on: {cpu}, {os.cpu_count()} logical cores, {platform.platform()}, Python {platform.python_version()}
 - compute: {hours:.2f} h of run wall time summed over the finished runs; with 2 runs at a time (1 thread
