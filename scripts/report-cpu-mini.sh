@@ -58,6 +58,7 @@ import json, os, platform, sys, time
 from collections import Counter
 from pathlib import Path
 from reedrl.experiments.sweep import SweepSpec, expand
+from reedrl.experiments.rundir import read_sittings
 from reedrl.utils.machine import cpu_model
 protocol, out = sys.argv[1], Path(sys.argv[2])
 logs = out / "runs"
@@ -70,12 +71,9 @@ done = {name: path for name, path in run_dirs(logs).items() if (path / "summary.
 unfinished = {name: path for name, path in run_dirs(f"runs/{protocol}").items()
               if name not in done and not (path / "summary.json").is_file()}
 runs = [*done.values(), *unfinished.values()]
-def sitting_records(run):
-    path = run / "sittings.jsonl"
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 # The commit each run started from, and those it resumed from (recorded since 2026-12-17).
 commits = sorted({json.loads((r / "config.json").read_text()).get("git_commit") or "unknown" for r in runs}
-                 | {s["git_commit"] or "unknown" for r in runs for s in sitting_records(r)})
+                 | {s["git_commit"] or "unknown" for r in runs for s in read_sittings(r)})
 hours = sum(json.loads((r / "summary.json").read_text())["wall_time_s"] for r in done.values()) / 3600
 protocol_size = len(expand(SweepSpec.load(Path(f"benchmarks/protocols/{protocol}.yaml"))))
 reference = ", plus cpu-mini's 5 SAC runs as the reference, counted here" if protocol == "cpu-mini-spr" else ""
@@ -85,7 +83,7 @@ cpu = cpu_model()
 sittings = Counter()
 unrecorded = 0
 for r in done.values():
-    records = sitting_records(r)
+    records = read_sittings(r)
     unrecorded += not records or records[0]["resumed"]  # its first sitting(s) predate the records
     sittings.update(record["machine"]["cpu"] for record in records)
 machines = "; ".join(f"{name} ({count} sitting{'s' * (count != 1)})" for name, count in sorted(sittings.items()))

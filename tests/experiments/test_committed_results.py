@@ -19,6 +19,15 @@ def committed_text_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.suffix in TEXT_SUFFIXES and p.name != "COMMAND.md")
 
 
+def assert_regenerated(expected: list[Path], regenerated_dir: Path) -> None:
+    """Each committed text file ``expected`` was written again, identically, into ``regenerated_dir``, and no other."""
+    for path in expected:
+        regenerated = regenerated_dir / path.name
+        assert regenerated.is_file(), f"{path.name} was not regenerated"
+        assert regenerated.read_text() == path.read_text(), f"{path} differs when regenerated from the committed runs"
+    assert {p.name for p in committed_text_files(regenerated_dir)} == {p.name for p in expected}
+
+
 @pytest.mark.parametrize("protocol", PROTOCOLS)
 @pytest.mark.parametrize(
     "subdir, extra", [(".", []), ("from-10k", ["--from-step", "10000"]), ("final", ["--final-evaluation"])]
@@ -35,11 +44,7 @@ def test_cpu_protocol_tables_regenerate_identically(protocol, subdir, extra, tmp
         "normalized_returns.md", "final_returns.csv", "stability.csv", "aggregates.csv", "probability_of_improvement.md",
         "performance_profiles.csv", "report.md",
     }
-    for path in expected:
-        regenerated = tmp_path / path.name
-        assert regenerated.is_file(), f"{path.name} was not regenerated"
-        assert regenerated.read_text() == path.read_text(), f"{path} differs when regenerated from the committed runs"
-    assert {p.name for p in committed_text_files(tmp_path)} == {p.name for p in expected}
+    assert_regenerated(expected, tmp_path)
 
 
 @pytest.mark.parametrize(
@@ -57,9 +62,7 @@ def test_the_post_fix_view_of_cpu_mini_regenerates_from_its_listed_runs(subdir, 
     assert main(["report", *runs, "--method-names", "derived", "--out", str(tmp_path), *extra]) == 0
     expected = committed_text_files(view / subdir)
     assert {"normalized_returns.md", "probability_of_improvement.md", "report.md"} <= {p.name for p in expected}
-    for path in expected:
-        assert (tmp_path / path.name).read_text() == path.read_text(), f"{path} differs when regenerated from its runs"
-    assert {p.name for p in committed_text_files(tmp_path)} == {p.name for p in expected}
+    assert_regenerated(expected, tmp_path)
 
 
 @pytest.mark.parametrize("protocol", PROTOCOLS)

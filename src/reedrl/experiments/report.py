@@ -379,9 +379,9 @@ def probe_rank_correlation(predictions: np.ndarray) -> float:
     return float((ranks[1:] * ranks[:-1]).mean(axis=1).mean())
 
 
-def load_run(path: Path, root: Path, method_names: str = "label") -> Run:
-    """Read one run directory (raises ``_Skip`` with the reason when it cannot be used);
-    ``method_names``: see :data:`METHOD_NAMES`."""
+def load_run(path: Path, name: str, method_names: str = "label") -> Run:
+    """Read one run directory, named ``name`` in the report (raises ``_Skip`` with the reason
+    when it cannot be used); ``method_names``: see :data:`METHOD_NAMES`."""
     meta = _read_json(path / CONFIG_FILE)
     config = meta["config"]
     named = _named_by(config, method_names)
@@ -420,7 +420,7 @@ def load_run(path: Path, root: Path, method_names: str = "label") -> Run:
         budget = int(pebble.get("feedback_requested") or pebble["feedback"])
         configured = budget if budget != int(feedback) else None
     run = Run(
-        path=path, name=str(path.relative_to(root)) if path != root else path.name, config=config, task=task,
+        path=path, name=name, config=config, task=task,
         seed=int(config.get("seed", 0)), kind=kind, method=method,
         feedback=int(feedback) if feedback is not None else None, teacher=teacher, source_method=source_method,
         finished=(path / SUMMARY_FILE).is_file(), steps=steps, returns=returns, success=success,
@@ -488,11 +488,12 @@ def discover_runs(
     runs: list[Run] = []
     skipped: dict[str, list[str]] = defaultdict(list)
     for path, root in found.values():
-        relative = len(roots) == 1 and path != root
-        name = str(path.relative_to(root)) if relative else (path.name if len(roots) == 1 else str(path))
+        if len(roots) > 1:
+            name = str(path)
+        else:
+            name = path.name if path == root else str(path.relative_to(root))
         try:
-            run = load_run(path, root, method_names)
-            run.name = name
+            run = load_run(path, name, method_names)
         except _Skip as reason:
             skipped[str(reason)].append(name)
             continue

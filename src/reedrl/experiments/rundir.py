@@ -49,6 +49,15 @@ def git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
+def read_sittings(run: Path) -> list[dict[str, Any]]:
+    """The sittings recorded in run folder ``run`` (its ``sittings.jsonl``, also in a copy of
+    its logs), oldest first; [] for runs started before they were recorded."""
+    path = Path(run) / SITTINGS_FILE
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
 def _fsync_write(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temp file, fsync, rename)."""
     tmp = path.with_name(f".{path.name}.tmp")
@@ -198,11 +207,8 @@ class RunDirectory:
         return record
 
     def sittings(self) -> list[dict[str, Any]]:
-        """The recorded sittings, oldest first ([] for runs started before they were recorded)."""
-        path = self.path / SITTINGS_FILE
-        if not path.is_file():
-            return []
-        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        """The recorded sittings, oldest first (:func:`read_sittings`)."""
+        return read_sittings(self.path)
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         _fsync_write(self.path / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
