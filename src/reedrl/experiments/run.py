@@ -330,10 +330,10 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
                 raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({exc})") from None
         for filename in ("eval.csv", "episodes.csv"):
             run_dir.truncate_csv(filename, state.step)
-        # A feedback session at the checkpoint's step runs after the checkpoint was taken (the
-        # loop checkpoints at the episode boundary first): its row is produced again.
+        # The sessions the checkpoint holds keep their rows; a session at the checkpoint's step
+        # runs again only if it came after the checkpoint (PEBBLE's; PrefPPO's comes before).
         for filename in ("sessions.csv", PROBE_FILE):
-            run_dir.truncate_csv(filename, state.step - 1)
+            run_dir.truncate_csv(filename, sessions=state.sessions)
 
     sitting = run_dir.record_sitting(state.step, resume)
     logger = RunLogger(run_dir.path, purge_step=state.step if resume else None)

@@ -169,8 +169,10 @@ class RunDirectory:
         return folder
 
     # ------------------------------------------------------------------ metrics files
-    def truncate_csv(self, filename: str, max_step: int) -> None:
-        """Drop rows logged after ``max_step`` (they will be produced again after a resume)."""
+    def truncate_csv(self, filename: str, max_step: int | None = None, sessions: int | None = None) -> None:
+        """Drop the rows a resume produces again: those logged after ``max_step``, or (per-session
+        files) those of session ``sessions`` and later, whichever side of a session step the
+        checkpoint was taken on (PEBBLE checkpoints before the session at its step, PrefPPO after)."""
         path = self.path / filename
         if not path.is_file():
             return
@@ -179,7 +181,8 @@ class RunDirectory:
             fields = rows[0].keys() if rows else None
         if fields is None:
             return
-        kept = [r for r in rows if int(float(r["step"])) <= max_step]
+        kept = [r for r in rows if (max_step is None or int(float(r["step"])) <= max_step)
+                and (sessions is None or int(float(r["session"])) < sessions)]
         tmp = path.with_name(f".{filename}.tmp")
         with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(fields))
