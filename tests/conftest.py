@@ -41,6 +41,30 @@ def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     )
 
 
+# Dies with no cleanup at all (as under SIGKILL) once the checkpoint of step REEDRL_DIE_AT is
+# complete on disk, whichever loop wrote it.
+_DIE_AFTER_CHECKPOINT = """
+import os, sys
+from reedrl.experiments.rundir import RunDirectory
+original = RunDirectory.save_checkpoint
+die_at = int(os.environ["REEDRL_DIE_AT"])
+def save_then_die(self, step, state, buffer):
+    folder = original(self, step, state, buffer)
+    if step == die_at:
+        os._exit(9)
+    return folder
+RunDirectory.save_checkpoint = save_then_die
+from reedrl.interfaces.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def run_cli_dying_after_checkpoint(step: int, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``reedrl ARGS`` that dies (exit 9, no cleanup) right after writing the checkpoint of ``step``."""
+    return subprocess.run([sys.executable, "-c", _DIE_AFTER_CHECKPOINT, *args], capture_output=True, text=True,
+                          env={**cli_env(), "REEDRL_DIE_AT": str(step)}, timeout=timeout)
+
+
 def start_cli(*args: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "reedrl", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=cli_env()

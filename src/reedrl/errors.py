@@ -40,7 +40,17 @@ def lookup(registry: dict, kind: str, name: str):
         raise UnknownNameError(kind, name, registry) from None
 
 
-class BudgetWarning(UserWarning):
+class RunWarning(UserWarning):
+    """Something a run's user must know (labels that teach nothing, labels given up on
+    resume); the CLI prints it as one ``reedrl: warning:`` line."""
+
+
+class BudgetWarning(RunWarning):
     """A preset's feedback budget that its schedule cannot spend (the paper's Tables 3 and 4
     disagree for MetaWorld): the run is configured with the budget it can spend. The CLI prints
     it as one ``reedrl: warning:`` line."""
+
+
+class ProfileNote(RunWarning):
+    """A value a profile chose for the user's flags (``--profile demo --feedback N`` picks M);
+    the CLI prints it as one ``reedrl: note:`` line."""

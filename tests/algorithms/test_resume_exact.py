@@ -5,31 +5,12 @@ by file (timing columns aside), to the uninterrupted run's (issue 26)."""
 import csv
 import io
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
 
-from tests.conftest import cli_env, run_cli
-
-# Dies with no cleanup at all (as under SIGKILL) once the checkpoint of step REEDRL_DIE_AT is
-# complete on disk, whichever loop wrote it.
-_DIE_AFTER_CHECKPOINT = """
-import os, sys
-from reedrl.experiments.rundir import RunDirectory
-original = RunDirectory.save_checkpoint
-die_at = int(os.environ["REEDRL_DIE_AT"])
-def save_then_die(self, step, state, buffer):
-    folder = original(self, step, state, buffer)
-    if step == die_at:
-        os._exit(9)
-    return folder
-RunDirectory.save_checkpoint = save_then_die
-from reedrl.interfaces.cli import main
-sys.exit(main(sys.argv[1:]))
-"""
+from tests.conftest import run_cli, run_cli_dying_after_checkpoint
 
 _TOY = ["toy/point-reach", "--no-progress", "--set", "threads=1", "--set", "reward.max_epochs=10"]
 # PEBBLE: sessions at 1000 and 1500 (seed 500 + unsupervised 500, K = 500); checkpoints every
@@ -110,9 +91,7 @@ def test_killed_right_after_a_checkpoint_resumes_to_the_same_run_directory(tmp_p
     assert reference.returncode == 0, reference.stderr[-2000:]
     for step in die_at:
         name = f"killed-at-{step}"
-        env = {**cli_env(), "REEDRL_DIE_AT": str(step)}
-        killed = subprocess.run([sys.executable, "-c", _DIE_AFTER_CHECKPOINT, "train", *_TOY, *args, "--out", str(out),
-                                 "--name", name], capture_output=True, text=True, env=env, timeout=300)
+        killed = run_cli_dying_after_checkpoint(step, "train", *_TOY, *args, "--out", str(out), "--name", name)
         assert killed.returncode == 9, killed.stderr[-2000:]
         assert (out / name / "checkpoints" / "LATEST").read_text().strip() == f"ckpt-{step:09d}"
         resumed = run_cli("train", "--resume", str(out / name), "--no-progress")

@@ -47,6 +47,25 @@ if TYPE_CHECKING:
     from reedrl.experiments.config import RunConfig
 
 
+UNINFORMATIVE_SHARE = 0.9
+"""A session whose labels are at least this share "equal" or skipped teaches the reward little."""
+
+
+def uninformative_labels(labels: np.ndarray, session: int) -> str | None:
+    """A one-line warning when ``labels`` (one session's) are all or almost all "equal" (0.5) or
+    skipped (nan): the Bradley-Terry loss then stays near ln 2 and the reward learns nothing."""
+    count = len(labels)
+    equal, skipped = int(np.sum(labels == 0.5)), int(np.isnan(labels).sum())
+    if count == 0 or equal + skipped < UNINFORMATIVE_SHARE * count:
+        return None
+    return (
+        f"session {session}: {equal + skipped} of {count} labels are 'equal' ({equal}) or skipped ({skipped}), so the "
+        f"reward learns almost nothing from them; likely cause: the true return is (nearly) constant over the "
+        f"segments (a reward that stays 0 until the task is solved, as hopper-stand's early on), or a teacher's "
+        f"equal/skip threshold above the segments' return differences"
+    )
+
+
 class FeedbackCounters(Protocol):
     """The loop state a session reads and advances (PEBBLE's and PrefPPO's states have these)."""
 

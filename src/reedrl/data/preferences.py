@@ -269,6 +269,11 @@ class PreferenceDataset:
         """Every stored label ``(num_queries,)`` float32, nan for skipped queries (a copy)."""
         return self._columns["labels"].values.copy()
 
+    @property
+    def session_ids(self) -> list[int]:
+        """The sessions that have stored queries, ascending."""
+        return [int(i) for i in np.unique(self._columns["sessions"].values)]
+
     def session_labels(self, session: int) -> np.ndarray:
         """Labels stored for ``session`` ``(n,)`` float32 in query-index order (nan = skipped)."""
         sessions = self._columns["sessions"].values

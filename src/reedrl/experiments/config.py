@@ -20,7 +20,7 @@ from reedrl.envs.pixels import PixelConfig
 from reedrl.errors import ConfigError
 from reedrl.human.config import HumanConfig
 from reedrl.reed.config import REEDConfig
-from reedrl.rewards import RewardModelConfig
+from reedrl.rewards import REWARD_NETWORKS, RewardModelConfig
 from reedrl.rewards.rune import RuneConfig
 from reedrl.rewards.surf import SURFConfig
 from reedrl.rewards.trainers import REWARD_TRAINERS
@@ -70,7 +70,7 @@ class RunConfig:
     replay_capacity: int | None = None
     """Replay buffer size (None: ``steps``, as B-Pref's ``replay_buffer_capacity``)."""
     threads: int | None = None
-    """torch intra-op threads (None: torch's default)."""
+    """torch intra-op threads: >= 1, or 0 / None for torch's default (one per physical core)."""
     sac: SACConfig = field(default_factory=SACConfig)
     reward: RewardModelConfig = field(default_factory=RewardModelConfig)
     pebble: PebbleConfig = field(default_factory=PebbleConfig)
@@ -110,6 +110,8 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ConfigError(f"unknown algo {self.algo!r}; valid choices: {', '.join(ALGORITHMS)}")
+        if self.reward.network not in REWARD_NETWORKS:
+            raise ConfigError(f"unknown reward.network {self.reward.network!r}; valid choices: {', '.join(REWARD_NETWORKS)}")
         if self.aux not in AUXILIARY_TASKS:
             raise ConfigError(f"unknown aux {self.aux!r}; valid choices: {', '.join(AUXILIARY_TASKS)}")
         if self.aux != "none" and self.algo not in PREFERENCE_ALGORITHMS:
@@ -132,6 +134,10 @@ class RunConfig:
             raise ConfigError("reward.obs=pixels is PEBBLE's only (the paper evaluates image rewards on PEBBLE): use --algo pebble")
         if self.reward_from is not None and self.algo != "sac":
             raise ConfigError(f"reward_from needs algo=sac (SAC trains on the frozen reward), got algo={self.algo}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be >= 0 (it seeds numpy's SeedSequence), got {self.seed}")
+        if self.threads is not None and self.threads < 0:
+            raise ConfigError(f"threads must be >= 1, or 0 for torch's default (one per core), got {self.threads}")
         for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")

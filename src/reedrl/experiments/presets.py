@@ -21,7 +21,7 @@ import warnings
 from typing import Any
 
 from reedrl.envs import canonical_task_name
-from reedrl.errors import BudgetWarning, ConfigError, UnknownNameError
+from reedrl.errors import BudgetWarning, ConfigError, ProfileNote, UnknownNameError
 from reedrl.experiments.config import RunConfig, nested_update
 
 # Feedback budget -> queries per session M (Paper T4). Keys are total queries.
@@ -322,11 +322,14 @@ def resolve_config(
         # "Image Aug. Task Details"); frames need its separate (conv) state encoder.
         layers["reward.network"] = "saf"
     explicit = set(user)  # before M is filled in from the paper's table
-    if "pebble.feedback" in user and "pebble.queries_per_session" not in user:
+    derive_m = "pebble.feedback" in user and "pebble.queries_per_session" not in user
+    if derive_m and profile != "demo":
         user["pebble.queries_per_session"] = _queries_for(suite, user["pebble.feedback"])
     base = RunConfig(task=name, algo="sac").to_dict()
     merged = nested_update(base, {**layers, **user, "algo": algo, "task": name, "aux": aux})
     config = RunConfig.from_dict(merged)
+    if derive_m and profile == "demo" and algo in ("pebble", "prefppo"):
+        config = _demo_queries_per_session(config)
     if algo in ("pebble", "prefppo"):
         config = _spendable_budget(config, suite, explicit)
     return config
@@ -352,6 +355,27 @@ def feedback_schedule(config: RunConfig) -> tuple[int, int]:
     return max(1, -(-config.prefppo.unsup_steps // rollout)) * rollout, -(-pebble.session_every // rollout) * rollout
 
 
+def _sessions(config: RunConfig) -> int:
+    """Feedback sessions the schedule fits in ``steps``."""
+    first, every = feedback_schedule(config)
+    return 0 if first >= config.steps else (config.steps - 1 - first) // every + 1
+
+
+def _demo_queries_per_session(config: RunConfig) -> RunConfig:
+    """``--profile demo --feedback N``: the demo's schedule is not the paper's, so M is what
+    spends N over its sessions (a note says so), not the paper's table entry for N."""
+    sessions = _sessions(config)
+    if sessions == 0:
+        return config  # _spendable_budget names the fixes
+    feedback = config.pebble.feedback
+    queries = -(-feedback // sessions)
+    warnings.warn(ProfileNote(
+        f"--profile demo: pebble.queries_per_session (M) = {queries} so that its {sessions} sessions spend "
+        f"pebble.feedback={feedback} (set pebble.queries_per_session to choose M)"
+    ), stacklevel=3)
+    return dataclasses.replace(config, pebble=dataclasses.replace(config.pebble, queries_per_session=queries))
+
+
 def _spendable_budget(config: RunConfig, suite: str, user: set[str]) -> RunConfig:
     """A budget the schedule cannot spend: an error naming the fields, or -- where the paper's
     own tables disagree (a paper amount with the presets' schedule: MetaWorld's 500k steps, K =
@@ -359,7 +383,7 @@ def _spendable_budget(config: RunConfig, suite: str, user: set[str]) -> RunConfi
     resolved to the spendable budget, with the asked one in ``pebble.feedback_requested``."""
     pebble = config.pebble
     first, every = feedback_schedule(config)
-    sessions = 0 if first >= config.steps else (config.steps - 1 - first) // every + 1
+    sessions = _sessions(config)
     spendable = min(pebble.feedback, sessions * pebble.queries_per_session)
     if spendable >= pebble.feedback:
         return config
@@ -368,9 +392,12 @@ def _spendable_budget(config: RunConfig, suite: str, user: set[str]) -> RunConfi
     fields = _SCHEDULE_FIELDS if config.algo == "pebble" else _PPO_SCHEDULE_FIELDS
     explicit = [key for key in fields if key in user]
     if explicit or pebble.feedback not in QUERIES_PER_SESSION.get(suite, {}) or spendable == 0:
+        first_fields = ("pebble.num_seed_steps, pebble.num_unsup_steps" if config.algo == "pebble"
+                        else "prefppo.unsup_steps, prefppo.num_envs, ppo.n_steps")
         raise ConfigError(
-            f"pebble.feedback={pebble.feedback} cannot be spent: {fits}; lower pebble.feedback or change "
-            f"{', '.join(explicit or fields)}"
+            f"pebble.feedback={pebble.feedback} cannot be spent: {fits}; fixes: lower pebble.feedback, raise "
+            f"pebble.queries_per_session (M) or steps, or lower pebble.session_every (K) or {first_fields} "
+            f"(the first session's step)"
         )
     warnings.warn(BudgetWarning(
         f"{config.task}: the paper's budget of {pebble.feedback} queries cannot be spent ({fits}; the paper's Tables 3 "

@@ -5,7 +5,9 @@ from __future__ import annotations
 import copy
 import functools
 import math
+import shutil
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,11 +30,12 @@ from reedrl.algorithms.prefppo import (
     resolve_vector_env,
 )
 from reedrl.algorithms.probe import PROBE_FILE, RewardProbe
+from reedrl.algorithms.session import uninformative_labels
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
 from reedrl.envs import pixels as pixel_envs
-from reedrl.errors import ConfigError, RunDirectoryError, UnknownNameError
+from reedrl.errors import ConfigError, RunDirectoryError, RunWarning, UnknownNameError
 from reedrl.experiments.config import RunConfig
 from reedrl.experiments.logger import RunLogger
 from reedrl.experiments.presets import feedback_schedule
@@ -243,6 +246,8 @@ def _component_states(parts: LoopComponents | PrefPPOComponents, state: LoopStat
         "rngs": {name: rng.bit_generator.state for name, rng in parts.rngs.items()},
         "hooks": [h.state_dict() for h in parts.hooks],
     }
+    if parts.preferences is not None:
+        out["preference_queries"] = parts.preferences.num_queries  # what a resume must find in the log
     if isinstance(parts, PrefPPOComponents):
         out["obs_normalizer"] = parts.obs_normalizer.state_dict()
         if parts.phase_states is not None:
@@ -307,27 +312,49 @@ class _Progress:
             self.bar.close()
 
 
-def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) -> dict[str, Any]:
-    """Train (or resume) the run in ``run_dir``; returns the summary written to ``summary.json``."""
+def train(
+    run_dir: RunDirectory,
+    resume: bool = False,
+    progress: bool = True,
+    remove_on_setup_failure: bool = False,
+    accept_label_loss: bool = False,
+) -> dict[str, Any]:
+    """Train (or resume) the run in ``run_dir``; returns the summary written to ``summary.json``.
+
+    ``remove_on_setup_failure``: a new run whose set-up fails (components, labelling server)
+    leaves nothing behind, so the corrected command can run under the same name.
+    ``accept_label_loss``: resume although the preference log lacks labels the checkpoint
+    counted (:func:`check_preference_log`); the damaged log is kept beside it first.
+    """
     config = run_dir.config
     parts: LoopComponents | PrefPPOComponents
     state: LoopState | PrefPPOState
-    if config.uses_ppo:
-        parts, state = build_ppo_components(config, run_dir, resume), PrefPPOState()
-    else:
-        parts, state = build_components(config, run_dir, resume), LoopState()
+    checkpoint = run_dir.latest_checkpoint() if resume else None
+    saved = _load_checkpoint_state(run_dir, checkpoint) if checkpoint is not None else None
     if resume:
-        checkpoint = run_dir.latest_checkpoint()
+        check_preference_log(run_dir, saved, accept_label_loss)
+    try:
+        if config.uses_ppo:
+            parts, state = build_ppo_components(config, run_dir, resume), PrefPPOState()
+        else:
+            parts, state = build_components(config, run_dir, resume), LoopState()
+    except BaseException:
+        if remove_on_setup_failure:
+            shutil.rmtree(run_dir.path, ignore_errors=True)
+        raise
+    if resume:
         if checkpoint is not None:
+            assert saved is not None
             try:
-                saved = torch.load(checkpoint / "state.pt", map_location=parts.device, weights_only=False)
                 parts.buffer = ReplayBuffer.load(checkpoint / "buffer")
                 if isinstance(parts, LoopComponents) and (parts.buffer.bonuses is not None) != (config.bonus != "none"):
                     raise ValueError(f"its buffer {'has' if parts.buffer.bonuses is not None else 'lacks'} "
                                      f"reward bonuses but the config says bonus={config.bonus}")
                 state = _restore(parts, saved)
-            except (OSError, KeyError, RuntimeError, ValueError, EOFError) as exc:
-                raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({exc})") from None
+            except Exception as exc:  # noqa: BLE001 - whatever a damaged file raises, one line
+                raise RunDirectoryError(
+                    f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({_one_line(exc)})"
+                ) from None
         for filename in ("eval.csv", "episodes.csv"):
             run_dir.truncate_csv(filename, state.step)
         # The sessions the checkpoint holds keep their rows; a session at the checkpoint's step
@@ -356,6 +383,9 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
             logger.row("sessions.csv", {"step": s.step, "session": s.sessions - 1, **data})  # 0-based, as the preference log
             if probe is not None and probe.latest is not None:
                 logger.row(PROBE_FILE, probe.row(s.step, s.sessions - 1))
+            assert parts.preferences is not None
+            if (warning := uninformative_labels(parts.preferences.session_labels(s.sessions - 1), s.sessions - 1)):
+                warnings.warn(RunWarning(f"{run_dir.path.name}: {warning}"), stacklevel=2)
         elif event == "eval":
             returns, successes = data["returns"], data["successes"]
             row = {
@@ -409,8 +439,71 @@ def train(run_dir: RunDirectory, resume: bool = False, progress: bool = True) ->
         "machine": sitting["machine"],
         "sittings": len(run_dir.sittings()),
     }
+    if parts.preferences is not None:
+        # From the durable log, so sessions of every sitting count.
+        labels = parts.preferences.session_labels
+        summary["label_warnings"] = [w for i in parts.preferences.session_ids if (w := uninformative_labels(labels(i), i))]
     run_dir.write_summary(summary)
     return summary
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(f"{type(exc).__name__}: {exc}".split())
+
+
+def _load_checkpoint_state(run_dir: RunDirectory, checkpoint: Path) -> dict[str, Any]:
+    """The checkpoint's ``state.pt`` (on the run's device); a damaged one is a one-line error."""
+    try:
+        saved = torch.load(checkpoint / "state.pt", map_location=resolve_device(run_dir.config.device), weights_only=False)
+        if not isinstance(saved, dict) or "loop" not in saved:
+            raise ValueError("not a reedrl checkpoint state")
+        return saved
+    except Exception as exc:  # noqa: BLE001 - random bytes raise UnpicklingError, a cut file EOFError, ...
+        raise RunDirectoryError(f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({_one_line(exc)})") from None
+
+
+ACCEPT_LABEL_LOSS_FLAG = "--accept-label-loss"
+
+
+def check_preference_log(run_dir: RunDirectory, saved: dict[str, Any] | None, accept: bool) -> None:
+    """Refuse to resume, in one line saying what is lost, when the preference log lacks labels
+    the checkpoint counted: the log missing, or damaged so that fewer queries than the
+    checkpoint's can be read (labels are paid for; a person's cost minutes each). With
+    ``accept`` the damaged log is copied beside it (``preferences.log.damaged-<time>``) and the
+    run goes on with what can be read. A log that holds more queries than the checkpoint is
+    normal (labels given after it): the resumed session reuses them."""
+    if not run_dir.config.learns_reward or saved is None:
+        return
+    loop = saved["loop"]
+    # Checkpoints record the log's query count since issue 26; before, the loop's counter of
+    # queries labelled (each one stored before it was counted) is the floor.
+    expected = int(saved.get("preference_queries", loop.get("feedback_labelled", 0)))
+    path = run_dir.preferences_path
+    if not path.exists():
+        readable, problem = 0, "is missing"
+    else:
+        try:
+            readable = PreferenceDataset.open(path).num_queries
+            problem = f"holds only {readable} readable queries"
+        except RunDirectoryError as exc:
+            readable, problem = 0, f"is damaged ({exc})"
+    if readable >= expected:
+        return
+    lost = expected - readable
+    if not accept:
+        raise RunDirectoryError(
+            f"cannot resume {run_dir.path}: {path.name} {problem}, but its checkpoint counted {expected} queries: "
+            f"{lost} labelled queries would be lost; restore the file, or resume with {ACCEPT_LABEL_LOSS_FLAG} to "
+            f"train on without them"
+        )
+    if path.exists():
+        shutil.copy2(path, path.with_name(f"{path.name}.damaged-{int(time.time())}"))
+        try:
+            PreferenceDataset.open(path)
+        except RunDirectoryError:
+            path.unlink()  # unreadable as a whole: the run starts a new log (its copy is kept)
+    warnings.warn(RunWarning(f"{run_dir.path}: resuming without {lost} labelled queries the checkpoint counted "
+                                f"({ACCEPT_LABEL_LOSS_FLAG})"), stacklevel=2)
 
 
 def default_run_name(config: RunConfig) -> str:
@@ -421,6 +514,9 @@ def default_run_name(config: RunConfig) -> str:
 
 
 def new_run(config: RunConfig, out: Path, name: str | None = None) -> RunDirectory:
+    """Create the run directory ``out/name`` (``name`` one folder name: no ``/`` or ``..``)."""
+    if name is not None and (not name.strip() or "/" in name or "\\" in name or name in (".", "..") or ".." in Path(name).parts):
+        raise ConfigError(f"--name {name!r}: a run name is one folder name inside --out (no '/', no '..')")
     try:
         run_dir = RunDirectory.create(Path(out) / (name or default_run_name(config)), config)
     except OSError as exc:  # a parent that is a file, read-only, a missing device, ...
@@ -431,15 +527,17 @@ def new_run(config: RunConfig, out: Path, name: str | None = None) -> RunDirecto
 
 
 def check_components(config: RunConfig) -> None:
-    """Fail (before anything is written) on names or values the components would reject."""
+    """Fail (before anything is written) on names or values the components would reject, and
+    on sizes the machine cannot hold (:func:`check_sizes`)."""
     resolve_device(config.device)
     if config.reward_from is not None:
         check_reward_source(config)
-    if config.renders_frames:
-        pixel_envs.frame_shape(config.task, config.pixels.size)  # suites without frames (toy) fail here
+    frames = pixel_envs.frame_shape(config.task, config.pixels.size) if config.renders_frames else None  # toy: none
+    env = make_env(config.task, seed=0, episode_length=config.episode_length)
+    episode_length = env.episode_length
+    check_sizes(config, int(env.observation_space.shape[0]), int(env.action_space.shape[0]), episode_length, frames)
     if config.learns_reward:
         pebble = config.pebble
-        episode_length = make_env(config.task, seed=0, episode_length=config.episode_length).episode_length
         # The first session draws its segments from complete episodes.
         if config.algo == "pebble" and pebble.first_session_step < episode_length:
             raise ConfigError(
@@ -447,9 +545,14 @@ def check_components(config: RunConfig) -> None:
                 f"session needs a complete episode ({episode_length} steps on {config.task}) before it"
             )
         if config.stored_segment_length > episode_length:
+            if config.reward_trainer == "surf":
+                raise ConfigError(
+                    f"pebble.segment_length + 2 * surf.window = {config.stored_segment_length}: SURF's stored segments "
+                    f"must fit in an episode ({episode_length} steps on {config.task})"
+                )
             raise ConfigError(
-                f"pebble.segment_length + 2 * surf.window = {config.stored_segment_length}: SURF's stored segments must fit "
-                f"in an episode ({episode_length} steps on {config.task})"
+                f"pebble.segment_length={pebble.segment_length}: a query segment must fit in an episode "
+                f"({episode_length} steps on {config.task})"
             )
         first, _ = feedback_schedule(config)
         if config.algo == "prefppo" and first // config.prefppo.num_envs < episode_length:
@@ -476,3 +579,69 @@ def check_components(config: RunConfig) -> None:
                 **pebble.teacher_overrides,
             )
         make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
+
+
+def _mlp_parameters(inputs: int, units: int, layers: int, outputs: int) -> int:
+    return inputs * units + units + max(layers - 1, 0) * (units * units + units) + units * outputs + outputs
+
+
+def check_sizes(
+    config: RunConfig, obs_dim: int, act_dim: int, episode_length: int, frames: tuple[int, int, int] | None = None
+) -> None:
+    """Refuse, naming the field and the estimate, a replay buffer too small for the loop or a
+    run whose buffer or networks cannot fit in this machine's memory (``--steps 1e13`` would ask
+    for 873 TiB, ``sac.hidden_units=1e7`` for 400 TB, only once the run had started)."""
+    from reedrl.utils.machine import physical_memory_bytes
+
+    capacity = config.capacity
+    capacity_field = "replay_capacity" if config.replay_capacity is not None else "steps"
+    default_note = "" if config.replay_capacity is not None else " (replay_capacity defaults to steps; set it to keep fewer)"
+    if not config.uses_ppo or config.learns_reward:
+        # SAC samples batches from it and a session draws its segments from complete episodes;
+        # PrefPPO keeps each env's episodes for its queries.
+        envs = config.prefppo.num_envs if config.uses_ppo else 1
+        needed = max(episode_length * envs, 0 if config.uses_ppo else config.sac.batch_size)
+        if capacity < needed:
+            why = (f"one complete episode of each of the {envs} envs ({episode_length} steps each)" if config.uses_ppo
+                   else f"a complete episode ({episode_length} steps) and an SAC batch ({config.sac.batch_size})")
+            raise ConfigError(f"replay_capacity={capacity}: the replay buffer must hold {why}; at least {needed}")
+    available = physical_memory_bytes()
+    if available is None:
+        return
+    per_step = 4 * (2 * obs_dim + act_dim + 5) + (int(np.prod(frames)) if frames is not None else 0)
+    buffer_bytes = capacity * per_step
+    if buffer_bytes > available:
+        raise ConfigError(
+            f"{capacity_field}={capacity}: the replay buffer would need {_size(buffer_bytes)} "
+            f"({per_step} bytes per step) and this machine has {_size(available)}; lower it{default_note}"
+        )
+    # Parameters with their gradients and Adam's two moments (x4); SAC's target critics (x1).
+    if config.uses_ppo:
+        ppo = config.ppo
+        networks = [("ppo.hidden_units", 4 * (_mlp_parameters(obs_dim, ppo.hidden_units, ppo.hidden_layers, act_dim)
+                                              + _mlp_parameters(obs_dim, ppo.hidden_units, ppo.hidden_layers, 1)))]
+    else:
+        sac = config.sac
+        actor = _mlp_parameters(obs_dim, sac.hidden_units, sac.hidden_layers, 2 * act_dim)
+        critic = 2 * _mlp_parameters(obs_dim + act_dim, sac.hidden_units, sac.hidden_layers, 1)
+        networks = [("sac.hidden_units", 4 * (actor + critic) + critic)]
+    if config.learns_reward or config.reward_from is not None:
+        reward = config.reward
+        member = _mlp_parameters(obs_dim + act_dim, reward.hidden_units, reward.hidden_layers, 1)
+        networks.append(("reward.hidden_units", 4 * reward.ensemble_size * member))
+    for field_name, parameters in networks:
+        if 4 * parameters > available:
+            units = field_name.replace("hidden_units", "hidden_units=")
+            value = getattr(config, field_name.split(".")[0]).hidden_units
+            raise ConfigError(
+                f"{units}{value}: the networks would need {_size(4 * parameters)} ({parameters:,} floats with "
+                f"gradients and Adam moments) and this machine has {_size(available)}; lower it"
+            )
+
+
+def _size(num_bytes: float) -> str:
+    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if num_bytes < 1024 or unit == "PiB":
+            return f"{num_bytes:.0f} {unit}" if unit == "bytes" else f"{num_bytes:.1f} {unit}"
+        num_bytes /= 1024
+    raise AssertionError("unreachable")

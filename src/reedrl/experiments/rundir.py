@@ -79,11 +79,20 @@ class RunDirectory:
     def create(cls, path: Path, config: RunConfig) -> RunDirectory:
         path = Path(path)
         if path.exists() and any(path.iterdir()):
-            raise RunDirectoryError(f"run directory {path} already exists; resume it with --resume {path} or choose --name")
+            if not cls.never_started(path):
+                raise RunDirectoryError(f"run directory {path} already exists; resume it with --resume {path} or choose --name")
+            shutil.rmtree(path)  # a run whose set-up failed (an older reedrl left them): nothing in it was paid for
         path.mkdir(parents=True, exist_ok=True)
         meta = {MARKER_KEY: __version__, "git_commit": git_commit(), "created": time.time(), "config": config.to_dict()}
         _fsync_write(path / CONFIG_FILE, json.dumps(meta, indent=2, sort_keys=True))
         return cls(path, config)
+
+    @staticmethod
+    def never_started(path: Path) -> bool:
+        """Whether ``path`` is a run folder that holds nothing paid for: a config, perhaps logs and
+        TensorBoard events, but no checkpoint, no preference log and no summary."""
+        names = {p.name for p in Path(path).iterdir()}
+        return CONFIG_FILE in names and not names & {"checkpoints", "preferences.log", "summary.json", "human"}
 
     @classmethod
     def open(cls, path: Path) -> RunDirectory:

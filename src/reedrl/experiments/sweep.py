@@ -132,10 +132,12 @@ class SweepSpec:
             text = path.read_text()
         except OSError as exc:
             raise ConfigError(f"cannot read sweep spec {path}: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"sweep spec {path} is not a text file (expected YAML)") from None
         try:
             data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"sweep spec {path} is not valid YAML: {exc}") from None
+        except yaml.YAMLError as exc:  # its message spans lines: the problem and where, on one
+            raise ConfigError(f"sweep spec {path} is not valid YAML: {' '.join(str(exc).split())}") from None
         return cls.from_dict(data)
 
     @classmethod

@@ -34,6 +34,7 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
         store = open_run(run_dir)[0]
         print(f"reopened {store.reopen_all()} queries for one more labeller each", flush=True)
         store.close()
+    open_run(run_dir)[0].close()  # the run directory first: a folder that is not a run is not "port in use"
     if not token and not is_loopback(host):
         token = secrets.token_urlsafe(24)
 

@@ -8,23 +8,44 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import typing
 import warnings
 from pathlib import Path
 from typing import Any
 
-from reedrl.errors import BudgetWarning, ReedrlError, RunDirectoryError
+from reedrl.errors import ProfileNote, ReedrlError, RunDirectoryError, RunWarning
 
 EXIT_USAGE = 2
+EXIT_IO = 1
+EXIT_BROKEN_PIPE = 128 + 13  # as a Unix tool killed by SIGPIPE (``reedrl tasks | head -1``)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as one ``reedrl: error:`` line (not usage + message)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        print(f"reedrl: error: {self.prog.removeprefix('reedrl ')}: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+# CLI flags that only a run learning its reward reads: refused with --algo sac/ppo, where they
+# would be ignored (``--set`` keeps accepting every field: sweeps share one base across methods).
+_PREFERENCE_FLAGS = ("teacher", "sampler", "feedback")
+_REWARD_MODEL_FLAGS = ("reward_net", "reward_obs")  # also read by a reward-reuse run (--reward-from)
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="reedrl", description="Preference-based RL: PEBBLE, REED and baselines.")
+    parser = _Parser(prog="reedrl", description="Preference-based RL: PEBBLE, REED and baselines.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     train = sub.add_parser("train", help="train a run (or resume one with --resume RUN_DIR)")
     train.add_argument("task", nargs="?", help="task, e.g. walker-walk, dmc/cheetah-run, metaworld/button-press-v3")
     train.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR from its last checkpoint")
+    train.add_argument("--accept-label-loss", action="store_true",
+                       help="with --resume: go on although the preference log lacks labels its checkpoint counted "
+                            "(missing or damaged; the damaged file is kept beside it)")
     train.add_argument("--algo", default="pebble", help="sac or ppo (ground-truth reward), pebble (default) or prefppo")
     train.add_argument(
         "--aux", default="none",
@@ -127,11 +148,13 @@ def _train(args: argparse.Namespace) -> int:
             return 0
         if run_dir.config.renders_frames:
             default_gl_backend()
-        summary = train(run_dir, resume=True, progress=not args.no_progress)
+        check_components(run_dir.config)  # a config that cannot run (an older reedrl's) is one line
+        summary = train(run_dir, resume=True, progress=not args.no_progress, accept_label_loss=args.accept_label_loss)
         _report(run_dir.path, summary)
         return 0
     if not args.task:
         raise ReedrlError("train needs a TASK (see `reedrl tasks`) or --resume RUN_DIR")
+    _check_flags_apply(args)
     overrides: dict[str, Any] = {}
     for flag, key in (("reward_net", "reward.network"), ("reward_obs", "reward.obs"), ("teacher", "pebble.teacher"),
                       ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"), ("steps", "steps"), ("device", "device"),
@@ -151,9 +174,25 @@ def _train(args: argparse.Namespace) -> int:
         return 0
     run_dir = new_run(config, Path(args.out), args.name)
     print(f"run directory: {run_dir.path}", flush=True)
-    summary = train(run_dir, resume=False, progress=not args.no_progress)
+    summary = train(run_dir, resume=False, progress=not args.no_progress, remove_on_setup_failure=True)
     _report(run_dir.path, summary)
     return 0
+
+
+def _check_flags_apply(args: argparse.Namespace) -> None:
+    """Refuse flags the run would ignore, naming why (``--algo sac --teacher mistake``)."""
+    if args.algo not in ("sac", "ppo"):
+        return
+    ignored = [flag for flag in _PREFERENCE_FLAGS if getattr(args, flag) is not None]
+    if args.reward_from is None:
+        ignored += [flag for flag in _REWARD_MODEL_FLAGS if getattr(args, flag) is not None]
+    if ignored:
+        flags = ", ".join("--" + flag.replace("_", "-") for flag in ignored)
+        raise ReedrlError(
+            f"{flags}: --algo {args.algo} trains on the ground-truth reward and learns no reward model, so "
+            f"{'these flags' if len(ignored) > 1 else 'this flag'} would do nothing; use --algo "
+            f"{'pebble' if args.algo == 'sac' else 'prefppo'}"
+        )
 
 
 def _report(path: Path, summary: dict[str, Any]) -> None:
@@ -227,9 +266,10 @@ def _report_runs(args: argparse.Namespace) -> int:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
-    """Our warnings (a budget resolved to what can be spent) as one ``reedrl: warning:`` line."""
-    if issubclass(category, BudgetWarning):
-        print(f"reedrl: warning: {message}", file=sys.stderr)
+    """Our warnings (a budget resolved to what can be spent, labels that teach nothing) as one
+    ``reedrl: warning:`` line."""
+    if issubclass(category, RunWarning):
+        print(f"reedrl: {'note' if issubclass(category, ProfileNote) else 'warning'}: {message}", file=sys.stderr)
     else:
         _default_show_warning(message, category, filename, lineno, file, line)
 
@@ -241,7 +281,21 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
-        return _main(args)
+        try:
+            return _main(args)
+        except BrokenPipeError:
+            # The reader closed stdout (``reedrl tasks | head -1``): end quietly, and keep the
+            # interpreter's final flush from raising again.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return EXIT_BROKEN_PIPE
+        except OSError as exc:  # a file the user named that cannot be written or read
+            where = f": {exc.filename}" if exc.filename else ""
+            print(f"reedrl: error: {exc.strerror or exc}{where}", file=sys.stderr)
+            return EXIT_IO
+        except MemoryError:
+            print("reedrl: error: out of memory (lower the sizes of the run: steps/replay_capacity, hidden_units, "
+                  "batch sizes)", file=sys.stderr)
+            return EXIT_IO
 
 
 def _main(args: argparse.Namespace) -> int:

@@ -40,3 +40,11 @@ def describe_machine() -> dict[str, Any]:
         "numpy": np.__version__,
         "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None,
     }
+
+
+def physical_memory_bytes() -> int | None:
+    """This machine's RAM in bytes (POSIX ``sysconf``), None where it cannot be read."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - e.g. Windows
+        return None
