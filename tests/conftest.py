@@ -41,17 +41,17 @@ def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     )
 
 
-# Dies with no cleanup at all (as under SIGKILL) once the checkpoint of step REEDRL_DIE_AT is
-# complete on disk, whichever loop wrote it.
+# SIGKILLs itself once the checkpoint of step REEDRL_DIE_AT is complete on disk, whichever loop
+# wrote it: no cleanup at all, and nothing of the loop after the checkpoint has run.
 _DIE_AFTER_CHECKPOINT = """
-import os, sys
+import os, signal, sys
 from reedrl.experiments.rundir import RunDirectory
 original = RunDirectory.save_checkpoint
 die_at = int(os.environ["REEDRL_DIE_AT"])
 def save_then_die(self, step, state, buffer):
     folder = original(self, step, state, buffer)
     if step == die_at:
-        os._exit(9)
+        os.kill(os.getpid(), signal.SIGKILL)
     return folder
 RunDirectory.save_checkpoint = save_then_die
 from reedrl.interfaces.cli import main
@@ -60,7 +60,7 @@ sys.exit(main(sys.argv[1:]))
 
 
 def run_cli_dying_after_checkpoint(step: int, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    """``reedrl ARGS`` that dies (exit 9, no cleanup) right after writing the checkpoint of ``step``."""
+    """``reedrl ARGS`` killed by SIGKILL (returncode -9) right after writing the checkpoint of ``step``."""
     return subprocess.run([sys.executable, "-c", _DIE_AFTER_CHECKPOINT, *args], capture_output=True, text=True,
                           env={**cli_env(), "REEDRL_DIE_AT": str(step)}, timeout=timeout)
 

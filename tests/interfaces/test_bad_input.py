@@ -23,7 +23,7 @@ _TOY_RUN = ["train", "toy/point-reach", "--no-progress", "--steps", "2000", "--s
 def killed_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("killed")
     result = run_cli_dying_after_checkpoint(1750, *_TOY_RUN, "--out", str(out), "--name", "run")
-    assert result.returncode == 9, result.stderr[-2000:]
+    assert result.returncode == -9, result.stderr[-2000:]
     assert PreferenceDataset.open(out / "run" / "preferences.log").num_queries == 40
     return out / "run"
 

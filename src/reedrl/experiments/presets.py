@@ -136,6 +136,9 @@ REED_PRESETS: dict[str, dict[str, Any]] = {
 BASELINE_PRESETS: dict[str, dict[str, Any]] = {
     "dmc": {
         "surf.reward_update": 1000,  # [SURF] README walker run: reward_update 1000 (code default 200)
+        # surf.inv_label_ratio stays SURFConfig's 10 (BASELINES.md section 1, "Defaults for reedrl": the
+        # code default and the paper's notes' "10x"), although the same README walker command passes
+        # inv_label_ratio=100: set surf.inv_label_ratio=100 for that command exactly (README, Deviations).
         "mrn.num_meta_steps": 1000,  # MRN paper (2°) and [MRN] README: 1000 walker (the DMC default here)
     },
     "metaworld": {
