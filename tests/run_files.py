@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 TIMING_COLUMNS = ("wall_time",)
-"""CSV columns that measure time (besides every ``time/*`` column)."""
+"""CSV columns that measure time, besides every ``time/*`` and ``*/seconds`` column (REED's)."""
 SUMMARY_TIMING = ("wall_time_s", "cpu_time_s", "wall_time_this_session_s", "sittings", "machine")
 CONFIG_VOLATILE = ("created", "git_commit")
 STATE_TIMING = ("wall_time", "cpu_time")
@@ -24,8 +24,12 @@ SKIPPED = ("tb", "sittings.jsonl")
 
 def _csv(path: Path) -> str:
     rows = list(csv.DictReader(io.StringIO(path.read_text())))
-    kept = [{k: v for k, v in row.items() if k not in TIMING_COLUMNS and not k.startswith("time/")} for row in rows]
+    kept = [{k: v for k, v in row.items() if not _is_timing(k)} for row in rows]
     return json.dumps(kept, indent=0)
+
+
+def _is_timing(column: str) -> bool:
+    return column in TIMING_COLUMNS or column.startswith("time/") or column.endswith("/seconds")
 
 
 def _digest_state(value: Any, hasher: Any) -> None:
