@@ -1,6 +1,6 @@
 """The golden runs (issue 27): short runs of every method, on the toy task and on walker, whose
 run directories the code must reproduce file for file (timing columns aside) while it is
-reorganised. ``python -m tests.golden.make`` (re)writes ``tests/golden/runs/``; only do that when
+reorganised. ``python -m tests.golden.make`` (re)writes ``tests/golden/expected/``; only do that when
 a change is *meant* to change results, and say so in the commit."""
 
 from __future__ import annotations

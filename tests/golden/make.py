@@ -1,5 +1,5 @@
 """``python -m tests.golden.make [CASE ...]``: run the golden cases and write their canonical
-run-directory files to ``tests/golden/runs/CASE.json`` (see ``cases.py``)."""
+run-directory files to ``tests/golden/expected/CASE.json`` (see ``cases.py``)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from tests.conftest import cli_env
 from tests.golden.cases import CASES, pinned_env
 from tests.run_files import canonical_files
 
-GOLDEN_DIR = Path(__file__).resolve().parent / "runs"
+GOLDEN_DIR = Path(__file__).resolve().parent / "expected"
 
 
 def run_case(name: str, out: Path) -> dict[str, str]:

@@ -15,4 +15,4 @@ def test_a_golden_run_is_reproduced_file_for_file(tmp_path, name):
     got = run_case(name, tmp_path)
     assert sorted(got) == sorted(golden), "the run directory's files differ"
     differing = [file for file in golden if got[file] != golden[file]]
-    assert not differing, f"{name}: {differing} differ from tests/golden/runs/{name}.json (python -m tests.golden.make {name} rewrites it)"
+    assert not differing, f"{name}: {differing} differ from tests/golden/expected/{name}.json (python -m tests.golden.make {name} rewrites it)"
