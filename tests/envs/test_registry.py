@@ -65,7 +65,8 @@ def test_unknown_name_lists_every_valid_choice_on_one_line():
     assert message.startswith("unknown task 'walker-wlak'; did you mean dmc/walker-walk")
     # Close matches come before the full list, and the full list names every task.
     assert message.index("dmc/walker-walk") < message.index("valid choices:")
-    listed = message.split("valid choices: ", 1)[1].split(", ")
+    listed = message.split("valid choices: ", 1)[1].split("; ")[0].split(", ")
+    assert message.endswith("; also gym/<gymnasium id> or a factory module:callable")
     assert listed == list_tasks()
     assert info.value.valid == list_tasks()
 

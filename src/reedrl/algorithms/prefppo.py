@@ -199,7 +199,7 @@ def make_vector_env(config: RunConfig) -> gym.vector.VectorEnv:
     run's, as for SAC), sync, async or sharded (:func:`resolve_vector_env`), with autoreset
     disabled (the loop resets, seeded)."""
     env_seed = derive_seed(config.seed, "env")
-    build = functools.partial(make_env, config.task, seed=env_seed, episode_length=config.episode_length)
+    build = functools.partial(make_env, config.task, seed=env_seed, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
     fns = [build] * config.prefppo.num_envs
     kind = resolve_vector_env(config)
     if kind == "sharded":

@@ -19,24 +19,18 @@ from __future__ import annotations
 
 import functools
 import warnings
-from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from reedrl.envs.spec import TaskEntry, check_episode_length, check_seed
+from reedrl.envs.spec import TaskEntry, action_rescaler, check_episode_length, check_seed
 
 SUITE = "dmc"
 
 EPISODE_LENGTH = 1000
 """Steps per episode: the DMC default horizon with action repeat 1, as B-Pref (dmc2gym
 ``episode_length=1000``, ``frame_skip=1``) and SPEC.md ("episode length 1000") use."""
-
-# Action specs wider than this are "unbounded" (lqr declares +-1e10): rescaling [-1, 1] onto
-# them would be meaningless, so such actions pass through unscaled.
-_UNBOUNDED_ACTION = 1e6
-
 
 @functools.cache
 def _suite() -> Any:
@@ -102,7 +96,7 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         action_spec = self.dmc_env.action_spec()
         self._action_shape = action_spec.shape
         self.action_space = gym.spaces.Box(-1.0, 1.0, action_spec.shape, np.float32, seed=seed)
-        self._to_env_action = _action_rescaler(action_spec.minimum, action_spec.maximum)
+        self._to_env_action = action_rescaler(action_spec.minimum, action_spec.maximum)
 
         self._steps = 0
         self._needs_reset = True
@@ -154,25 +148,6 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         return np.concatenate(
             [np.ravel(observation[key]) for key in self._obs_keys], dtype=np.float32
         )
-
-
-def _action_rescaler(low: np.ndarray, high: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """Map an action in [-1, 1] affinely onto ``[low, high]`` (identity where that is a no-op)."""
-    low = np.broadcast_to(np.asarray(low, np.float64), np.shape(high)).copy()
-    high = np.asarray(high, np.float64).copy()
-    if np.all(low == -1.0) and np.all(high == 1.0):
-        return _identity
-    if (
-        not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)))
-        or np.max(np.abs([low, high])) > _UNBOUNDED_ACTION
-    ):
-        return _identity
-    center, half_width = (high + low) / 2.0, (high - low) / 2.0
-    return lambda action: center + half_width * action
-
-
-def _identity(action: np.ndarray) -> np.ndarray:
-    return action
 
 
 def _prime_quadruped_sensor_cache(physics: Any) -> None:

@@ -11,10 +11,11 @@ from dataclasses import dataclass
 from typing import Literal
 
 import gymnasium as gym
+import numpy as np
 
 from reedrl.errors import ConfigError
 
-SuiteName = Literal["dmc", "metaworld", "toy"]
+SuiteName = Literal["dmc", "metaworld", "toy", "gym", "factory"]
 
 # dm_control seeds its tasks with a legacy ``np.random.RandomState``, which takes 32-bit seeds;
 # ``reedrl.utils.rng.derive_seed`` produces exactly that range.
@@ -56,3 +57,37 @@ def check_episode_length(episode_length: object, default: int) -> int:
     ):
         raise ConfigError(f"episode_length must be a positive int or None, got {episode_length!r}")
     return int(episode_length)
+
+
+# Action bounds wider than this are "unbounded" (DMC's lqr declares +-1e10): rescaling [-1, 1]
+# onto them would be meaningless, so such actions pass through unscaled.
+UNBOUNDED_ACTION = 1e6
+
+
+def action_rescaler(low: np.ndarray, high: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """Map an action in [-1, 1] affinely onto ``[low, high]`` (identity where that is a no-op)."""
+    low = np.broadcast_to(np.asarray(low, np.float64), np.shape(high)).copy()
+    high = np.asarray(high, np.float64).copy()
+    if np.all(low == -1.0) and np.all(high == 1.0):
+        return _identity
+    if (
+        not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)))
+        or np.max(np.abs([low, high])) > UNBOUNDED_ACTION
+    ):
+        return _identity
+    center, half_width = (high + low) / 2.0, (high - low) / 2.0
+    return lambda action: center + half_width * action
+
+
+def _identity(action: np.ndarray) -> np.ndarray:
+    return action
+
+
+def action_normaliser(low: np.ndarray, high: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The inverse of :func:`action_rescaler`: an action in ``[low, high]`` -> ``[-1, 1]``."""
+    low = np.broadcast_to(np.asarray(low, np.float64), np.shape(high)).copy()
+    high = np.asarray(high, np.float64).copy()
+    if action_rescaler(low, high) is _identity:
+        return _identity
+    center, half_width = (high + low) / 2.0, (high - low) / 2.0
+    return lambda action: (action - center) / half_width

@@ -60,7 +60,13 @@ class RunConfig:
     device: str = "auto"
     """``auto`` (CUDA when present), ``cpu`` or ``cuda[:N]``."""
     episode_length: int | None = None
-    """Override of the task's time limit (None: the suite's, 1000 DMC / 500 MetaWorld)."""
+    """Override of the task's time limit (None: the suite's, 1000 DMC / 500 MetaWorld; a
+    gymnasium env's own limit, else 1000)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of ``gymnasium.make`` (``gym/<id>`` tasks) or of the factory
+    (``module:callable`` tasks), e.g. ``--set env_kwargs.terminate_when_unhealthy=false``. The
+    presets set ``terminate_when_unhealthy: false`` for gymnasium's MuJoCo locomotion tasks
+    (``reedrl.experiments.presets.GYM_TASK_PRESETS``); other suites take none."""
     eval_every: int = 10_000
     """Evaluate every this many steps (SPEC.md / B-Pref: 10k)."""
     eval_episodes: int = 10
@@ -310,6 +316,10 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key.strip(), value
 
 
+FREE_MAPPINGS = ("env_kwargs", "pebble.teacher_overrides")
+"""Mapping-valued fields whose keys are the user's (``env_kwargs.seed_offset=3`` adds one)."""
+
+
 def nested_update(data: dict[str, Any], dotted: dict[str, Any]) -> dict[str, Any]:
     """Apply ``{"sac.actor_lr": 1e-3}``-style overrides to a nested dict (a copy)."""
     result = json.loads(json.dumps(data))
@@ -320,7 +330,7 @@ def nested_update(data: dict[str, Any], dotted: dict[str, Any]) -> dict[str, Any
             if not isinstance(node.get(part), dict):
                 raise ConfigError(f"unknown config key {'.'.join(parts[: i + 1])} (in override {key})")
             node = node[part]
-        if parts[-1] not in node:
+        if parts[-1] not in node and ".".join(parts[:-1]) not in FREE_MAPPINGS:
             valid = ", ".join(sorted(node))
             raise ConfigError(f"unknown config key {key}; valid keys here: {valid}")
         node[parts[-1]] = value

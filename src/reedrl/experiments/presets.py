@@ -9,6 +9,10 @@ Sources: "Paper T3" = Table 3 (SAC/PPO train hyper-parameters), "Paper T4" = Tab
 reward + SSL model", "SPEC" = ../shared/SPEC.md (B-Pref values the paper leaves to its
 references).
 
+A task of a suite without its own rows (``gym/<id>``, a ``module:callable`` factory) takes the
+rows of :data:`GENERIC_PRESET_SUITE` (DMC's: sizes, learning rates, budgets, M, K, segment
+length), its episode length from the env's own time limit, plus ``GYM_TASK_PRESETS``.
+
 With ``reward.obs=pixels`` the image-observation layers apply after the state ones:
 ``IMAGE_REED_PRESETS`` (Paper T5/T6 image rows) and, for ``aux=image-aug-*``,
 ``IMAGE_AUG_PRESET`` (Paper T-ImgAug).
@@ -85,6 +89,22 @@ SUITE_DEFAULTS["toy"] = {
     "pebble.segment_length": 10,
     "pebble.reset_updates": 20,
 }
+
+GENERIC_PRESET_SUITE = "dmc"
+"""The suite whose rows a task of any other suite (gym/, factories) takes: DMC's, the paper's
+locomotion settings (Paper T3-T6 walker rows), the closest match to gymnasium's MuJoCo tasks."""
+
+# Christiano et al. 2017 (Deep RL from Human Preferences, App. A) ran the MuJoCo locomotion tasks
+# without their early termination, which encodes information about the task that a learner
+# should get from preferences only; a falling Hopper's episodes (15 steps at random) would also
+# be shorter than a query segment.
+_NO_EARLY_TERMINATION = {"env_kwargs": {"terminate_when_unhealthy": False}}
+GYM_TASK_PRESETS: dict[str, dict[str, Any]] = {
+    f"gym/{name}-v{version}": _NO_EARLY_TERMINATION
+    for name in ("Hopper", "Walker2d", "Ant", "Humanoid") for version in (4, 5)
+}
+"""gymnasium's MuJoCo locomotion tasks without early termination (HalfCheetah has none);
+``--set env_kwargs.terminate_when_unhealthy=true`` restores gymnasium's own episodes."""
 
 TASK_PRESETS: dict[str, dict[str, Any]] = {
     "dmc/walker-walk": {"sac.actor_lr": 5e-4, "sac.critic_lr": 5e-4},  # Paper T3: 5e-4 walker
@@ -268,6 +288,12 @@ DEMO_PPO_PROFILE: dict[str, Any] = {
 }
 
 
+def preset_suite(task: str) -> str:
+    """The suite whose rows ``task`` (canonical) takes: its own, else GENERIC_PRESET_SUITE."""
+    suite = task.split("/", 1)[0]
+    return suite if suite in SUITE_DEFAULTS else GENERIC_PRESET_SUITE
+
+
 def _baseline_presets(suite: str, name: str, reward_trainer: str) -> dict[str, Any]:
     """The SURF or MRN rows of ``BASELINE_PRESETS`` for a run with that reward trainer only: a
     run that does not read them keeps the fields' defaults, so the resolved config of every
@@ -292,7 +318,7 @@ def resolve_config(
     selects the image-observation presets; pixels imply the SAF reward network.
     """
     name = canonical_task_name(task)
-    suite = name.split("/", 1)[0]
+    suite = preset_suite(name)
     if profile not in PROFILES:
         raise UnknownNameError("profile", profile, PROFILES)
     user = dict(overrides or {})
@@ -302,6 +328,7 @@ def resolve_config(
     layers = {
         **SUITE_DEFAULTS[suite],
         **TASK_PRESETS.get(name, {}),
+        **GYM_TASK_PRESETS.get(name, {}),
         **REED_PRESETS[suite],
         **REED_PRESETS.get(name, {}),
         **_baseline_presets(suite, name, user.get("reward_trainer", "bt")),
@@ -331,6 +358,14 @@ def resolve_config(
     base = RunConfig(task=name, algo="sac").to_dict()
     merged = nested_update(base, {**layers, **user, "algo": algo, "task": name, "aux": aux})
     config = RunConfig.from_dict(merged)
+    if suite != name.split("/", 1)[0] and config.episode_length is None:
+        # An env of our own: its time limit becomes part of the config (shown, and kept if
+        # the env's registration changes), as the generic preset documents.
+        from reedrl.envs import make_env
+
+        env = make_env(name, seed=0, env_kwargs=config.env_kwargs)
+        config = dataclasses.replace(config, episode_length=int(env.episode_length))
+        env.close()
     if derive_m and profile == "demo" and algo in ("pebble", "prefppo"):
         config = _demo_queries_per_session(config)
     if algo in ("pebble", "prefppo"):

@@ -71,16 +71,48 @@ def load_frozen_reward(
     """The source run's final reward model on ``device``, in eval mode, with no trainable parameter.
 
     ``frame_shape`` is the shape of this run's frames when the reward observes pixels."""
-    meta = check_reward_source(config)
+    check_reward_source(config)
+    return load_reward_model(Path(config.reward_from), device, frame_shape)
+
+
+def load_reward_model(
+    run_path: Path, device: torch.device, frame_shape: tuple[int, int, int] | None = None
+) -> RewardEnsemble:
+    """Run ``run_path``'s reward model, frozen and in eval mode: its final one
+    (``reward_model.pt``), else -- a run still training -- its latest checkpoint's.
+
+    ``frame_shape`` is needed for a reward that observes pixels."""
+    run_path = Path(run_path)
+    meta = json.loads((run_path / "config.json").read_text())
     source = RunConfig.from_dict(meta["config"])
-    payload = torch.load(Path(config.reward_from) / REWARD_MODEL_FILE, map_location=device, weights_only=False)
-    observation = frame_shape if source.reward.obs == "pixels" else payload["obs_dim"]
-    model = RewardEnsemble(
-        observation, payload["act_dim"], source.reward, device=device, generator=torch.Generator(device=device)
-    )
-    model.load_state_dict(payload["state_dict"])
+    if source.reward.obs == "pixels" and frame_shape is None:
+        raise ConfigError(f"{run_path}: its reward observes pixels (reward.obs=pixels); it scores frames, not states")
+    final = run_path / REWARD_MODEL_FILE
+    if final.is_file():
+        payload = torch.load(final, map_location=device, weights_only=False)
+        obs_dim, act_dim, state_dict = payload["obs_dim"], payload["act_dim"], payload["state_dict"]
+    else:
+        obs_dim, act_dim, state_dict = _checkpointed_reward(run_path, source, device)
+    observation = frame_shape if source.reward.obs == "pixels" else obs_dim
+    model = RewardEnsemble(observation, act_dim, source.reward, device=device, generator=torch.Generator(device=device))
+    model.load_state_dict(state_dict)
     model.requires_grad_(False)
     return model.eval()
+
+
+def _checkpointed_reward(run_path: Path, config: RunConfig, device: torch.device) -> tuple[int, int, dict[str, Any]]:
+    """(obs_dim, act_dim, state_dict) of the reward model in the run's latest checkpoint."""
+    from reedrl.envs import make_env
+    from reedrl.experiments.rundir import RunDirectory
+
+    checkpoint = RunDirectory(run_path, config).latest_checkpoint()
+    if checkpoint is None:
+        raise RunDirectoryError(f"{run_path}: no reward model yet (no {REWARD_MODEL_FILE} and no checkpoint)")
+    saved = torch.load(checkpoint / "state.pt", map_location=device, weights_only=False)
+    env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
+    dims = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+    env.close()
+    return (*dims, saved["reward_model"])
 
 
 def write_reward_source(run_path: Path, config: RunConfig) -> None:

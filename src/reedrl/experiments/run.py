@@ -72,8 +72,8 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
     # Same construction seed for both: it fixes what the task is (a MetaWorld env's goal);
     # the episodes differ through their reset seeds.
     env_seed = derive_seed(config.seed, "env")
-    env = make_env(config.task, seed=env_seed, episode_length=config.episode_length)
-    eval_env = make_env(config.task, seed=env_seed, episode_length=config.episode_length)
+    env = make_env(config.task, seed=env_seed, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
+    eval_env = make_env(config.task, seed=env_seed, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
     obs_dim = int(env.observation_space.shape[0])
     act_dim = int(env.action_space.shape[0])
     # A pixel reward model sees frames of the training env; the policy still acts on state.
@@ -211,7 +211,7 @@ def build_ppo_components(config: RunConfig, run_dir: RunDirectory, resume: bool)
     if config.threads:
         torch.set_num_threads(config.threads)
     envs = make_vector_env(config)
-    eval_env = make_env(config.task, seed=derive_seed(config.seed, "env"), episode_length=config.episode_length)
+    eval_env = make_env(config.task, seed=derive_seed(config.seed, "env"), episode_length=config.episode_length, env_kwargs=config.env_kwargs)
     obs_dim = int(envs.single_observation_space.shape[0])
     act_dim = int(envs.single_action_space.shape[0])
     agent = PPOAgent(obs_dim, act_dim, config.ppo, device=device, generator=torch_generator(config.seed, "ppo", device=device))
@@ -533,7 +533,7 @@ def check_components(config: RunConfig) -> None:
     if config.reward_from is not None:
         check_reward_source(config)
     frames = pixel_envs.frame_shape(config.task, config.pixels.size) if config.renders_frames else None  # toy: none
-    env = make_env(config.task, seed=0, episode_length=config.episode_length)
+    env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
     episode_length = env.episode_length
     check_sizes(config, int(env.observation_space.shape[0]), int(env.action_space.shape[0]), episode_length, frames)
     if config.learns_reward:

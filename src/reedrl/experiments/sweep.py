@@ -68,6 +68,7 @@ from reedrl.errors import ConfigError, ReedrlError, RunDirectoryError
 from reedrl.experiments.config import (
     ALGORITHMS,
     AUXILIARY_TASKS,
+    FREE_MAPPINGS,
     PREFERENCE_ALGORITHMS,
     RunConfig,
     parse_override,
@@ -340,7 +341,7 @@ def _check_components(config: RunConfig, checked: set[str]) -> None:
     config = dataclasses.replace(config, reward_from=None)
     pebble = config.pebble
     key = json.dumps(
-        [config.task, config.algo, config.device, config.episode_length, pebble.teacher, pebble.teacher_overrides,
+        [config.task, config.algo, config.device, config.episode_length, config.env_kwargs, pebble.teacher, pebble.teacher_overrides,
          pebble.sampler, pebble.candidate_multiplier, pebble.segment_length],
         sort_keys=True, default=str,
     )
@@ -535,6 +536,8 @@ def _check_config_key(key: str, where: str) -> None:
     node: Any = RunConfig(task="toy/point-reach").to_dict()
     parts = key.split(".")
     for i, part in enumerate(parts):
+        if ".".join(parts[:i]) in FREE_MAPPINGS:
+            return  # a key of a mapping field (env_kwargs.x): the user's own
         if not isinstance(node, dict) or part not in node:
             if isinstance(node, dict):
                 valid = ", ".join(sorted(node))
@@ -542,7 +545,7 @@ def _check_config_key(key: str, where: str) -> None:
                 raise ConfigError(f"{where}: unknown config key {key}; valid keys{' under ' + prefix if prefix else ''}: {valid}")
             raise ConfigError(f"{where}: unknown config key {key} ({'.'.join(parts[:i])} is not a group)")
         node = node[part]
-    if isinstance(node, dict) and parts[-1] not in ("teacher_overrides",):
+    if isinstance(node, dict) and key not in FREE_MAPPINGS:
         raise ConfigError(f"{where}: {key} is a group; set one of its keys: {', '.join(sorted(node))}")
 
 
@@ -629,7 +632,7 @@ def _grid(data: dict[str, Any], methods: Mapping[str, MethodSpec]) -> dict[str, 
 def _flat(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     flat: dict[str, Any] = {}
     for key, value in data.items():
-        if isinstance(value, dict) and key != "teacher_overrides":
+        if isinstance(value, dict) and f"{prefix}{key}" not in FREE_MAPPINGS:
             flat.update(_flat(value, f"{prefix}{key}."))
         else:
             flat[f"{prefix}{key}"] = list(value) if isinstance(value, tuple) else value

@@ -57,7 +57,7 @@ def teacher_fit_command(run_dir: Any) -> None:
     config = run_dir.config
     if not (run_dir.path / "human" / "labels.sqlite").is_file():
         raise RunDirectoryError(f"{run_dir.path} has no human answers to fit (train with --teacher human)")
-    episode_length = make_env(config.task, seed=0, episode_length=config.episode_length).episode_length
+    episode_length = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs).episode_length
     try:
         fits = fit_run(run_dir.path, config.pebble.segment_length, episode_length)
     except ValueError as exc:

@@ -43,7 +43,7 @@ class QueryRecorder(LoopHook):
         """The recorder of a run (``config``: its :class:`~reedrl.experiments.config.RunConfig`)."""
         from reedrl.envs import make_env
 
-        env = make_env(config.task, seed=0, episode_length=config.episode_length)
+        env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
         return cls(run_dir, config.human, config.task, config.seed, config.pebble.segment_length,
                    config.episode_length, real_fps(config.task, env), window=window)
 

@@ -139,7 +139,7 @@ class HumanTeacher:
         """The teacher of a run (``config``: its :class:`~reedrl.experiments.config.RunConfig`)."""
         from reedrl.envs import make_env
 
-        env = make_env(config.task, seed=0, episode_length=config.episode_length)
+        env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
         return cls(config.human, run_dir, config.task, config.pebble.segment_length, config.seed,
                    episode_length=config.episode_length, fps_real=real_fps(config.task, env), log=log)
 

@@ -30,18 +30,13 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
-# CLI flags that only a run learning its reward reads: refused with --algo sac/ppo, where they
-# would be ignored (``--set`` keeps accepting every field: sweeps share one base across methods).
-_PREFERENCE_FLAGS = ("teacher", "sampler", "feedback")
-_REWARD_MODEL_FLAGS = ("reward_net", "reward_obs")  # also read by a reward-reuse run (--reward-from)
-
-
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="reedrl", description="Preference-based RL: PEBBLE, REED and baselines.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     train = sub.add_parser("train", help="train a run (or resume one with --resume RUN_DIR)")
-    train.add_argument("task", nargs="?", help="task, e.g. walker-walk, dmc/cheetah-run, metaworld/button-press-v3")
+    train.add_argument("task", nargs="?", help="task, e.g. walker-walk, dmc/cheetah-run, metaworld/button-press-v3; any gymnasium id "
+                       "(gym/Hopper-v5) or env factory (mypkg.envs:make_env, a callable returning a gymnasium.Env)")
     train.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR from its last checkpoint")
     train.add_argument("--accept-label-loss", action="store_true",
                        help="with --resume: go on although the preference log lacks labels its checkpoint counted "
@@ -133,9 +128,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from reedrl.api import OPTION_KEYS, configure
     from reedrl.envs.pixels import default_gl_backend
     from reedrl.experiments.config import parse_override
-    from reedrl.experiments.presets import resolve_config
     from reedrl.experiments.run import check_components, new_run, train
     from reedrl.experiments.rundir import RunDirectory
 
@@ -155,20 +150,10 @@ def _train(args: argparse.Namespace) -> int:
     if not args.task:
         raise ReedrlError("train needs a TASK (see `reedrl tasks`) or --resume RUN_DIR")
     _check_flags_apply(args)
-    overrides: dict[str, Any] = {}
-    for flag, key in (("reward_net", "reward.network"), ("reward_obs", "reward.obs"), ("teacher", "pebble.teacher"),
-                      ("sampler", "pebble.sampler"), ("feedback", "pebble.feedback"), ("steps", "steps"), ("device", "device"),
-                      ("reward_from", "reward_from"), ("bonus", "bonus"), ("reward_trainer", "reward_trainer")):
-        if getattr(args, flag) is not None:
-            overrides[key] = getattr(args, flag)
-    overrides["seed"] = args.seed
-    overrides.update(dict(parse_override(text) for text in args.overrides))
-    if overrides.get("reward.obs") == "pixels":
-        # Before the task name is resolved: that imports dm_control/mujoco, which fix their
-        # OpenGL backend on import.
-        default_gl_backend()
-    config = resolve_config(args.task, algo=args.algo, profile=args.profile, overrides=overrides, aux=args.aux)
-    check_components(config)
+    overrides = dict(parse_override(text) for text in args.overrides)
+    options = {name: getattr(args, name) for name in OPTION_KEYS}
+    config = configure(args.task, algo=args.algo, aux=args.aux, profile=args.profile, seed=args.seed,
+                       overrides=overrides, **options)
     if args.print_config:
         print(config.to_json())
         return 0
@@ -181,11 +166,9 @@ def _train(args: argparse.Namespace) -> int:
 
 def _check_flags_apply(args: argparse.Namespace) -> None:
     """Refuse flags the run would ignore, naming why (``--algo sac --teacher mistake``)."""
-    if args.algo not in ("sac", "ppo"):
-        return
-    ignored = [flag for flag in _PREFERENCE_FLAGS if getattr(args, flag) is not None]
-    if args.reward_from is None:
-        ignored += [flag for flag in _REWARD_MODEL_FLAGS if getattr(args, flag) is not None]
+    from reedrl.api import OPTION_KEYS, ignored_options
+
+    ignored = ignored_options(args.algo, {name: getattr(args, name) for name in OPTION_KEYS})
     if ignored:
         flags = ", ".join("--" + flag.replace("_", "-") for flag in ignored)
         raise ReedrlError(
