@@ -3,8 +3,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from reedrl import registry
 from reedrl.errors import ConfigError, UnknownNameError
-from reedrl.queries import SAMPLERS, QuerySampler, make_sampler
+from reedrl.queries import QuerySampler, make_sampler
 
 from .conftest import FakeScorer, random_pairs
 
@@ -12,7 +13,7 @@ NAMES = ["uniform", "disagreement", "entropy", "kcenter", "kcenter_disagreement"
 
 
 def test_registry_names() -> None:
-    assert sorted(SAMPLERS) == sorted(NAMES)
+    assert sorted(registry.names("sampler")) == sorted(NAMES)
 
 
 @pytest.mark.parametrize("name", NAMES)

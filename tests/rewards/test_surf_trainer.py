@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from reedrl import registry
 from reedrl.errors import ConfigError, UnknownNameError
 from reedrl.rewards import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.surf import SURFConfig
-from reedrl.rewards.trainers import REWARD_TRAINERS, SURFRewardTrainer, make_reward_trainer
+from reedrl.rewards.trainers import SURFRewardTrainer, make_reward_trainer
 
 OBS, ACT, L, W = 4, 2, 8, 2
 S = L + 2 * W
@@ -37,8 +38,8 @@ def trainer(seed: int = 0, **surf: object) -> SURFRewardTrainer:
 
 
 def test_registry_names_and_unknown_trainer() -> None:
-    assert REWARD_TRAINERS == ("bt", "surf", "mrn")
-    with pytest.raises(UnknownNameError, match="unknown reward trainer 'nope'; valid choices: bt, mrn, surf"):
+    assert registry.names("reward_trainer") == ("bt", "surf", "mrn")
+    with pytest.raises(UnknownNameError, match="unknown reward_trainer 'nope'; valid choices: bt, mrn, surf"):
         make_reward_trainer("nope", None, RewardModelConfig(), np.random.default_rng(0))  # type: ignore[arg-type]
 
 

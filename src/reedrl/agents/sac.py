@@ -37,7 +37,8 @@ class SACConfig:
     hidden_layers: int = 2
     """Hidden layers, actor and critic (SPEC.md: DMC 2; MetaWorld 3)."""
     batch_size: int = 1024
-    """Transitions per update (SPEC.md: B-Pref DMC 1024, the paper's table says 512; MetaWorld 512)."""
+    """Transitions per update: Paper T3's MetaWorld 1024 (the DMC preset sets Paper T3's 512);
+    B-Pref the other way round, DMC 1024 and MetaWorld 512 (SPEC.md)."""
     actor_lr: float = 5e-4
     """Actor Adam learning rate (SPEC.md: walker 5e-4, cheetah 1e-3, quadruped 1e-4, MetaWorld 3e-4)."""
     critic_lr: float = 5e-4

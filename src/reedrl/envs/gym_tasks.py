@@ -87,11 +87,18 @@ def resolve_factory(target: str) -> Callable[..., Any]:
     return obj
 
 
-def build(canonical: str, seed: int, episode_length: int | None, env_kwargs: Mapping[str, Any] | None = None) -> GymTask:
-    """The env of a ``gym/`` or ``factory/`` task (see the module docstring)."""
+def build(
+    canonical: str,
+    seed: int,
+    episode_length: int | None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    factory: Callable[..., Any] | None = None,
+) -> GymTask:
+    """The env of a ``gym/`` or ``factory/`` task, or of a task registered with its ``factory``
+    (``reedrl.register("task", "mylab/reach", make_env)``); see the module docstring."""
     suite, _, target = canonical.partition("/")
     kwargs = dict(env_kwargs or {})
-    if suite == GYM_SUITE:
+    if suite == GYM_SUITE and factory is None:
         if episode_length is not None:
             kwargs["max_episode_steps"] = check_episode_length(episode_length, GENERIC_EPISODE_LENGTH)
         try:
@@ -99,7 +106,7 @@ def build(canonical: str, seed: int, episode_length: int | None, env_kwargs: Map
         except TypeError as exc:  # an env_kwargs key the env does not take
             raise ConfigError(f"env_kwargs for {canonical}: {exc}") from None
     else:
-        factory = resolve_factory(target)
+        factory = factory or resolve_factory(target)
         if _takes_seed(factory) and "seed" not in kwargs:
             kwargs["seed"] = seed
         try:

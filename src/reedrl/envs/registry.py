@@ -19,6 +19,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from reedrl import registry
 from reedrl.envs import dmc, gym_tasks, metaworld_tasks, toy
 from reedrl.envs.spec import TaskEntry, check_seed
 from reedrl.errors import ConfigError, UnknownNameError
@@ -50,6 +51,9 @@ def make_env(
     canonical = canonical_task_name(name)
     seed = check_seed(seed)
     suite = canonical.partition("/")[0]
+    registered = registry.methods("task").get(canonical)
+    if registered is not None:
+        return gym_tasks.build(canonical, seed, episode_length, env_kwargs, factory=registered.build)
     if suite in (gym_tasks.GYM_SUITE, gym_tasks.FACTORY_SUITE):
         return gym_tasks.build(canonical, seed, episode_length, env_kwargs)
     if env_kwargs:
@@ -66,6 +70,8 @@ def canonical_task_name(name: str) -> str:
     # A canonical name needs only its own suite loaded.
     suite, slash, _ = name.partition("/")
     if slash and suite in _SUITES and name in _entries(suite):
+        return name
+    if name in registry.methods("task"):  # reedrl.register("task", "mylab/reach", make_env)
         return name
     if gym_tasks.is_factory_name(name) or (slash and name.startswith(gym_tasks.GYM_PREFIXES)):
         canonical = gym_tasks.canonical_gym_name(name)
@@ -84,8 +90,8 @@ def canonical_task_name(name: str) -> str:
 
 
 def list_tasks() -> list[str]:
-    """Every registered task's canonical name, sorted."""
-    return sorted(name for suite in _SUITES for name in _entries(suite))
+    """Every listed task's canonical name (the suites' and ``reedrl.register``-ed ones), sorted."""
+    return sorted([*(name for suite in _SUITES for name in _entries(suite)), *registry.names("task")])
 
 
 @functools.cache

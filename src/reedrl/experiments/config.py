@@ -11,6 +11,7 @@ from typing import Any
 
 import yaml
 
+from reedrl import registry
 from reedrl.agents import SACConfig
 from reedrl.agents.ppo import PPOConfig
 from reedrl.agents.state_entropy import StateEntropyConfig
@@ -20,29 +21,22 @@ from reedrl.envs.pixels import PixelConfig
 from reedrl.errors import ConfigError
 from reedrl.human.config import HumanConfig
 from reedrl.reed.config import REEDConfig
-from reedrl.rewards import REWARD_NETWORKS, RewardModelConfig
+from reedrl.rewards import RewardModelConfig
 from reedrl.rewards.rune import RuneConfig
 from reedrl.rewards.surf import SURFConfig
-from reedrl.rewards.trainers import REWARD_TRAINERS
 
-ALGORITHMS = ("sac", "pebble", "ppo", "prefppo")
-"""``sac``: SAC on the ground-truth reward (the normalised-return reference); ``pebble``: PEBBLE;
-``ppo``: PPO on the ground truth (PrefPPO's reference); ``prefppo``: PrefPPO."""
-PREFERENCE_ALGORITHMS = ("pebble", "prefppo")
-"""The algorithms that learn their reward from preferences."""
-AUXILIARY_TASKS = (
-    "none",
-    "reed-distillation",
-    "reed-contrastive",
-    "image-aug-distillation",
-    "image-aug-contrastive",
-)
-"""Auxiliary tasks of the reward model: none (PEBBLE), REED with either SSL objective (paper
-Sec. 4), or the image-augmentation SSL ablation with either objective (paper App. "Image Aug.
-Task Details"; needs ``reward.obs=pixels``)."""
-_AUX_TASK_NAMES = {"reed": "spr", "image-aug": "image-aug"}  # aux prefix -> reedrl.reed.task.TASKS
-REWARD_BONUSES = ("none", "rune")
-"""Exploration bonuses on the learned reward: none, or RUNE's ensemble std (SPEC.md, "Baselines")."""
+PREFERENCE_ALGORITHMS = registry.PREFERENCE_LOOPS
+"""The algorithms that learn their reward from preferences (``pebble``, ``prefppo``)."""
+# The algorithms, auxiliary tasks, bonuses, reward trainers and networks a config may name are
+# those of the method registry (reedrl.registry; reedrl's own in reedrl.registry.builtin).
+
+
+def _registered(kind: str, name: str) -> registry.Method:
+    """The registered method ``name`` of ``kind``, or a ConfigError listing the valid names."""
+    table = registry.methods(kind)
+    if name not in table:
+        raise ConfigError(f"unknown {registry.KINDS[kind]} {name!r}; valid choices: {', '.join(table)}")
+    return table[name]
 
 
 @dataclass(frozen=True)
@@ -114,30 +108,7 @@ class RunConfig:
     ``algo``, ``aux``, ``bonus``, ``reward.network`` and ``reward_from``."""
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGORITHMS:
-            raise ConfigError(f"unknown algo {self.algo!r}; valid choices: {', '.join(ALGORITHMS)}")
-        if self.reward.network not in REWARD_NETWORKS:
-            raise ConfigError(f"unknown reward.network {self.reward.network!r}; valid choices: {', '.join(REWARD_NETWORKS)}")
-        if self.aux not in AUXILIARY_TASKS:
-            raise ConfigError(f"unknown aux {self.aux!r}; valid choices: {', '.join(AUXILIARY_TASKS)}")
-        if self.aux != "none" and self.algo not in PREFERENCE_ALGORITHMS:
-            raise ConfigError(f"aux={self.aux} needs --algo pebble or prefppo (it trains the learned reward), got algo={self.algo}")
-        if self.aux != "none" and self.reward.network != "saf":
-            raise ConfigError(f"aux={self.aux} needs reward.network=saf (REED shares the SAF encoders), got {self.reward.network!r}")
-        if self.aux.startswith("image-aug-") and self.reward.obs != "pixels":
-            raise ConfigError(
-                f"aux={self.aux} needs --reward-obs pixels (reward.obs=pixels: it augments image frames), "
-                f"got reward.obs={self.reward.obs}"
-            )
-        if self.bonus not in REWARD_BONUSES:
-            raise ConfigError(f"unknown bonus {self.bonus!r}; valid choices: {', '.join(REWARD_BONUSES)}")
-        if self.bonus != "none" and self.algo not in PREFERENCE_ALGORITHMS:
-            raise ConfigError(
-                f"bonus={self.bonus} needs --algo pebble or prefppo (it scores the learned reward's ensemble), got algo={self.algo}"
-            )
-        self._check_reward_trainer()
-        if self.algo == "prefppo" and self.reward.obs == "pixels":
-            raise ConfigError("reward.obs=pixels is PEBBLE's only (the paper evaluates image rewards on PEBBLE): use --algo pebble")
+        self._check_methods()
         if self.reward_from is not None and self.algo != "sac":
             raise ConfigError(f"reward_from needs algo=sac (SAC trains on the frozen reward), got algo={self.algo}")
         if self.seed < 0:
@@ -168,27 +139,36 @@ class RunConfig:
             )
         _check_learning_rates(self)
 
-    def _check_reward_trainer(self) -> None:
-        """Combinations of ``--reward-trainer`` that cannot work, each refused naming both flags."""
-        name = self.reward_trainer
-        if name not in REWARD_TRAINERS:
-            raise ConfigError(f"unknown reward_trainer {name!r}; valid choices: {', '.join(REWARD_TRAINERS)}")
-        # MRN first: "pebble or prefppo" would send an SAC user to prefppo, which MRN refuses too.
-        if name == "mrn" and self.algo != "pebble":
-            raise ConfigError(f"--reward-trainer mrn needs --algo pebble: its bilevel step differentiates SAC's critic update, "
-                              f"and --algo {self.algo} has no critic")
-        if name != "bt" and self.algo not in PREFERENCE_ALGORITHMS:
-            raise ConfigError(f"--reward-trainer {name} needs --algo pebble or prefppo (it trains the learned reward), got --algo {self.algo}")
-        if name == "mrn" and self.reward.obs == "pixels":
-            raise ConfigError("--reward-trainer mrn cannot take --reward-obs pixels: its bilevel step scores SAC's replay batch "
-                              "with r_hat, and that batch holds states, not frames")
-        if name == "surf":
+    def _check_methods(self) -> None:
+        """Each named method is registered and combines with the loop and observations, as
+        the registry declares (reedrl.registry.Method.loops/observations)."""
+        obs = self.reward.obs
+        algo = _registered("algo", self.algo)
+        if algo.name in PREFERENCE_ALGORITHMS:
+            algo.check_observations(obs, f"--algo {algo.name}")
+        _registered("reward_network", self.reward.network)
+        aux = _registered("aux", self.aux)
+        if aux.name != "none":
+            aux.check_loop(self.algo, f"aux={aux.name}")
+            network = aux.extra.get("network")
+            if network is not None and self.reward.network != network:
+                raise ConfigError(f"aux={aux.name} needs reward.network={network} (REED shares the SAF encoders), "
+                                  f"got {self.reward.network!r}")
+            aux.check_observations(obs, f"aux={aux.name}")
+        bonus = _registered("bonus", self.bonus)
+        if bonus.name != "none":
+            bonus.check_loop(self.algo, f"bonus={bonus.name}")
+        trainer = _registered("reward_trainer", self.reward_trainer)
+        if trainer.name != "bt":
+            trainer.check_loop(self.algo, f"--reward-trainer {trainer.name}")
+            trainer.check_observations(obs, f"--reward-trainer {trainer.name}")
+        if trainer.extra.get("stores_crops"):
             self.surf.stored_length(self.pebble.segment_length)  # the shortest crop must keep a step
 
     @property
     def stored_segment_length(self) -> int:
         """Steps per stored query segment: l, or SURF's l + 2 surf.window (the teacher labels the centre l)."""
-        if self.reward_trainer == "surf":
+        if registry.get("reward_trainer", self.reward_trainer).extra.get("stores_crops"):
             return self.surf.stored_length(self.pebble.segment_length)
         return self.pebble.segment_length
 
@@ -217,14 +197,12 @@ class RunConfig:
     @property
     def aux_task(self) -> str | None:
         """The auxiliary task's name in ``reedrl.reed.task.TASKS`` (``spr``, ``image-aug``), or None."""
-        if self.aux == "none":
-            return None
-        return _AUX_TASK_NAMES[self.aux.rsplit("-", 1)[0]]
+        return registry.get("aux", self.aux).extra.get("task")
 
     @property
     def aux_objective(self) -> str | None:
         """``distillation``/``contrastive`` of the auxiliary task, or None."""
-        return None if self.aux == "none" else self.aux.rsplit("-", 1)[1]
+        return registry.get("aux", self.aux).extra.get("objective")
 
     @property
     def capacity(self) -> int:

@@ -36,31 +36,22 @@ QUERIES_PER_SESSION: dict[str, dict[int, int]] = {
 }
 
 SUITE_DEFAULTS: dict[str, dict[str, Any]] = {
+    # The fields' defaults are the paper's DMC walker values (steps 500k, SAC 2 x 1024 with lr
+    # 5e-4, reward_update 50, 500 queries, M = 50, K = 20k, l = 50; each cited on its field), so
+    # the DMC row holds only what differs from them.
     "dmc": {
-        "steps": 500_000,  # Paper T3: total timesteps 500k
-        "sac.hidden_units": 1024,  # Paper T6: SAC 1024 units (DMC)
-        "sac.hidden_layers": 2,  # Paper T6: SAC 2 hidden layers (DMC)
         "sac.batch_size": 512,  # Paper T3: 512 (DMC); B-Pref uses 1024 (SPEC): set sac.batch_size=1024
-        "sac.actor_lr": 5e-4,  # Paper T3: 5e-4 walker (the generic DMC default)
-        "sac.critic_lr": 5e-4,  # Paper T3
-        "reward.max_epochs": 50,  # SPEC: B-Pref reward_update 50 (DMC)
         "reward.batch_size": None,  # Paper Sec. 5: reward batch = M; B-Pref: 128 (reward.batch_size=128)
-        "pebble.feedback": 500,  # Paper Table 1 headline amount
-        "pebble.queries_per_session": 50,  # Paper T4: 500/50
-        "pebble.session_every": 20_000,  # Paper T4: K = 20k walker, cheetah
-        "pebble.segment_length": 50,  # Paper T4: l = 50 (DMC)
     },
     "metaworld": {
-        "steps": 500_000,  # Paper T3: total timesteps 500k (button press)
         "sac.hidden_units": 256,  # Paper T6: SAC 256 units (MetaWorld)
         "sac.hidden_layers": 3,  # Paper T6: SAC 3 hidden layers (MetaWorld)
-        "sac.batch_size": 1024,  # Paper T3: 1024 (MetaWorld); B-Pref uses 512 (SPEC)
+        # sac.batch_size: the field's 1024, Paper T3's MetaWorld value (B-Pref uses 512, SPEC)
         "sac.actor_lr": 3e-4,  # Paper T3: 3e-4 (MetaWorld)
         "sac.critic_lr": 3e-4,  # Paper T3
         "reward.max_epochs": 10,  # SPEC: B-Pref reward_update 10 (MetaWorld)
         "reward.batch_size": None,  # Paper Sec. 5: reward batch = M; B-Pref: 128 (reward.batch_size=128)
         "pebble.feedback": 10_000,  # Paper Table 1 headline amount
-        "pebble.queries_per_session": 50,  # Paper T4: 10k/50
         "pebble.session_every": 5000,  # Paper T4: K = 5k (MetaWorld)
         "pebble.segment_length": 25,  # Paper T4: l = 25 (MetaWorld); B-Pref scripts use 50 (SPEC)
     },
@@ -73,11 +64,9 @@ SUITE_DEFAULTS["toy"] = {
     "eval_episodes": 5,
     "checkpoint_every": 1000,
     "sac.hidden_units": 64,
-    "sac.hidden_layers": 2,
     "sac.batch_size": 128,
     "sac.actor_lr": 1e-3,
     "sac.critic_lr": 1e-3,
-    "reward.max_epochs": 50,
     # B-Pref stops reward training at 0.97 train accuracy; on this toy that under-fits the
     # reward near the goal (measured: 2 of 3 seeds stall at about -30), so train all epochs.
     "reward.stop_accuracy": 1.0,
@@ -107,7 +96,7 @@ GYM_TASK_PRESETS: dict[str, dict[str, Any]] = {
 ``--set env_kwargs.terminate_when_unhealthy=true`` restores gymnasium's own episodes."""
 
 TASK_PRESETS: dict[str, dict[str, Any]] = {
-    "dmc/walker-walk": {"sac.actor_lr": 5e-4, "sac.critic_lr": 5e-4},  # Paper T3: 5e-4 walker
+    "dmc/walker-walk": {},  # Paper T3: lr 5e-4 walker, the fields' defaults
     "dmc/cheetah-run": {"sac.actor_lr": 1e-3, "sac.critic_lr": 1e-3},  # Paper T3: 1e-3 cheetah
     "dmc/quadruped-walk": {
         "sac.actor_lr": 1e-4,  # Paper T3: 1e-4 quadruped
@@ -126,22 +115,21 @@ TASK_PRESETS: dict[str, dict[str, Any]] = {
 
 # SAF/SPR embedding sizes (Paper T6) and REED training rows for state observations (Paper T5).
 # "T5 button press" stands in for the MetaWorld tasks T5 has no state row for.
-_REED_DMC_SGD = {"reed.lr": 1e-3, "reed.epochs": 20, "reed.batch_size": 12, "reed.optimizer": "sgd", "reed.k": 1}
 REED_PRESETS: dict[str, dict[str, Any]] = {
-    "dmc": {  # walker's rows stand in for DMC tasks without their own
-        "reward.state_embed_size": 20, "reward.action_embed_size": 10, "reed.comparison_units": 5, **_REED_DMC_SGD,
-    },
-    "metaworld": {  # Paper T6 MetaWorld sizes; T5 button press row
-        "reward.state_embed_size": 30, "reward.action_embed_size": 4, "reed.comparison_units": 5,
-        "reed.lr": 1e-4, "reed.epochs": 10, "reed.batch_size": 128, "reed.optimizer": "adam", "reed.k": 1,
+    # Paper T5/T6 walker rows (state 20, action 10, comparison 5; SGD lr 1e-3, batch 12, 20
+    # epochs, k = 1) are the fields' defaults; they stand in for DMC tasks without their own.
+    "dmc": {},
+    "metaworld": {  # Paper T6 MetaWorld sizes (comparison 5, the default); T5 button press row (k = 1)
+        "reward.state_embed_size": 30, "reward.action_embed_size": 4,
+        "reed.lr": 1e-4, "reed.epochs": 10, "reed.batch_size": 128, "reed.optimizer": "adam",
     },
     "toy": {"reward.state_embed_size": 8, "reward.action_embed_size": 4, "reed.comparison_units": 4,
-            "reed.lr": 1e-3, "reed.epochs": 5, "reed.batch_size": 128, "reed.optimizer": "adam"},
-    "dmc/walker-walk": {},  # Paper T5/T6 walker = the DMC defaults above
+            "reed.epochs": 5, "reed.batch_size": 128, "reed.optimizer": "adam"},
+    "dmc/walker-walk": {},  # Paper T5/T6 walker: the defaults
     "dmc/cheetah-run": {"reward.state_embed_size": 17, "reward.action_embed_size": 6, "reed.comparison_units": 4},
     "dmc/quadruped-walk": {
         "reward.state_embed_size": 78, "reward.action_embed_size": 12, "reed.comparison_units": 10,
-        "reed.lr": 1e-4, "reed.epochs": 20, "reed.batch_size": 128, "reed.optimizer": "adam",
+        "reed.lr": 1e-4, "reed.batch_size": 128, "reed.optimizer": "adam",  # 20 epochs: the default
     },
     "metaworld/sweep-into-v3": {
         "reed.lr": 5e-5, "reed.epochs": 5, "reed.batch_size": 256,  # Paper T5 sweep into
@@ -163,7 +151,7 @@ BASELINE_PRESETS: dict[str, dict[str, Any]] = {
     },
     "metaworld": {
         "surf.reward_update": 20,  # [SURF] README hammer run: reward_update 20
-        "mrn.num_meta_steps": 5000,  # MRN (2°): 5000 hammer, button press, drawer open, window open; config default
+        # mrn.num_meta_steps: MRNConfig's 5000, MRN (2°): hammer, button press, drawer open, window open
     },
     # ours (fast tests): measured on the toy task, not from a paper
     "toy": {"surf.reward_update": 30, "mrn.num_meta_steps": 500},
@@ -176,11 +164,13 @@ BASELINE_PRESETS: dict[str, dict[str, Any]] = {
 
 # Image-observation REED rows (Paper T5 "Image-space Observations"; Paper T6: comparison units
 # 128 for images, embedding sizes as for states). Walker, cheetah and quadruped share one row.
-_REED_IMAGE = {"reed.lr": 1e-4, "reed.epochs": 5, "reed.batch_size": 256, "reed.optimizer": "adam", "reed.comparison_units": 128}
+_REED_IMAGE = {"reed.lr": 1e-4, "reed.epochs": 5, "reed.batch_size": 256, "reed.comparison_units": 128}
 IMAGE_REED_PRESETS: dict[str, dict[str, Any]] = {
-    "dmc": {**_REED_IMAGE, "reed.k": 1},  # Paper T5 image: walker, cheetah, quadruped k = 1
-    # Paper T5 image: button press, drawer open/close, window open, door open (k = 5: "a larger
-    # value of k was important for the MetaWorld experiments", App. "Train Hyper-parameters").
+    # Paper T5 image: walker, cheetah, quadruped with Adam (their state rows use SGD), k = 1 (the default)
+    "dmc": {**_REED_IMAGE, "reed.optimizer": "adam"},
+    # Paper T5 image: button press, drawer open/close, window open, door open, Adam as their state
+    # rows (k = 5: "a larger value of k was important for the MetaWorld experiments", App. "Train
+    # Hyper-parameters").
     "metaworld": {**_REED_IMAGE, "reed.k": 5},
     "metaworld/sweep-into-v3": {"reed.batch_size": 512},  # Paper T5 image sweep into: batch 512, k 5
 }
@@ -189,7 +179,7 @@ IMAGE_AUG_PRESET: dict[str, Any] = {
     "reward.normalize_frames": True,  # Paper T-ImgAug: Normalize Images True (reward and SSL model)
     "reed.lr": 5e-5,  # Paper T-ImgAug, SSL model: learning rate 5e-5
     "reed.batch_size": 256,  # Paper T-ImgAug, SSL model: batch size 256
-    "reed.augmentation": "weak",  # Paper T-ImgAug: Use Strong Augmentations False
+    # reed.augmentation: REEDConfig's "weak", Paper T-ImgAug: Use Strong Augmentations False
     # Epochs (5) and the Adam optimiser come from IMAGE_REED_PRESETS: "All hyper-parameters match
     # those specified in" the REED appendix except the table's (App. "Image Aug. Task Details").
     # Grayscale Images False: DMC frames are RGB already; MetaWorld frames stay grayscale (the
@@ -199,25 +189,14 @@ IMAGE_AUG_PRESET: dict[str, Any] = {
 # PPO and PrefPPO (``algo=ppo|prefppo``): Paper T3's PPO column ([tex] L768-780; BASELINES.md
 # section 3). Steps are Paper T3's too (500k; 1M quadruped and sweep-into), as for SAC.
 PPO_PRESETS: dict[str, dict[str, Any]] = {
+    # PPOConfig's and PrefPPOConfig's defaults are Paper T3's DMC PPO column (lr 5e-5, batch 128,
+    # rollout 500, gamma 0.99, clip 0.2, entropy 0, GAE 0.92, 32 envs walker), each on its field.
     "dmc": {
-        "ppo.learning_rate": 5e-5,  # Paper T3 PPO: lr 5e-5 (DMC)
-        "ppo.batch_size": 128,  # Paper T3 PPO: batch 128 (all but cheetah)
-        "ppo.n_steps": 500,  # Paper T3 PPO: rollout 500 (DMC)
-        "ppo.gamma": 0.99,  # Paper T3 PPO
-        "ppo.clip_range": 0.2,  # Paper T3 PPO: clip 0.2 (B-Pref: 0.4 decaying, profile bpref)
-        "ppo.ent_coef": 0.0,  # Paper T3 PPO: entropy 0
-        "ppo.gae_lambda": 0.92,  # Paper T3 PPO: GAE 0.92
-        "prefppo.num_envs": 32,  # Paper T3 PPO: 32 envs per worker (walker)
         "reward.lr": 5e-4,  # Paper [tex] L797: PrefPPO reward lr 5e-4 (DMC)
     },
     "metaworld": {
-        "ppo.learning_rate": 3e-4,  # Paper T3 PPO: lr 3e-4 (MetaWorld)
-        "ppo.batch_size": 128,  # Paper T3 PPO: batch 128
+        "ppo.learning_rate": 3e-4,  # Paper T3 PPO: lr 3e-4 (MetaWorld); batch, gamma, clip, entropy, GAE as DMC
         "ppo.n_steps": 250,  # Paper T3 PPO: rollout 250 (MetaWorld)
-        "ppo.gamma": 0.99,
-        "ppo.clip_range": 0.2,
-        "ppo.ent_coef": 0.0,
-        "ppo.gae_lambda": 0.92,
         # Paper T3 lists sweep into with 8 and with 32 envs and no other MetaWorld task;
         # B-Pref's button-press run_ppo.sh uses 8 (BASELINES.md section 3).
         "prefppo.num_envs": 8,
@@ -236,12 +215,13 @@ RUNE_PPO_PRESET: dict[str, Any] = {"rune.beta0": 0.01, "rune.decay": 0.0}
 # Profile ``bpref``: B-Pref's own PrefPPO settings (its run_PrefPPO.sh scripts and argparse
 # defaults, BASELINES.md section 3) for ``algo=ppo|prefppo``; SAC runs are unaffected.
 BPREF_PPO_PRESETS: dict[str, dict[str, Any]] = {
-    "dmc": {"steps": 4_000_000, "ppo.clip_range": 0.4, "ppo.clip_decay": True, "ppo.learning_rate": 5e-5,
-            "ppo.batch_size": 64, "ppo.gae_lambda": 0.92, "ppo.use_sde": True, "ppo.sde_sample_freq": 4,
+    # As PPO_PRESETS where B-Pref agrees (lr 5e-5 DMC / 3e-4 MetaWorld, GAE 0.92, MetaWorld batch
+    # 128); gSDE's sample frequency 4 is PPOConfig's default.
+    "dmc": {"steps": 4_000_000, "ppo.clip_range": 0.4, "ppo.clip_decay": True,
+            "ppo.batch_size": 64, "ppo.use_sde": True,
             "prefppo.num_envs": 32, "reward.lr": 3e-4, "reward.batch_size": 128, "reward.max_epochs": 100},
-    "metaworld": {"steps": 3_000_000, "ppo.clip_range": 0.4, "ppo.clip_decay": True, "ppo.learning_rate": 3e-4,
-                  "ppo.batch_size": 128, "ppo.gae_lambda": 0.92, "ppo.use_sde": True, "ppo.sde_sample_freq": 4,
-                  "prefppo.num_envs": 16, "reward.lr": 3e-4, "reward.batch_size": 128, "reward.max_epochs": 50},
+    "metaworld": {"steps": 3_000_000, "ppo.clip_range": 0.4, "ppo.clip_decay": True, "ppo.use_sde": True,
+                  "prefppo.num_envs": 16, "reward.batch_size": 128, "reward.max_epochs": 50},
     "toy": {},
     "dmc/quadruped-walk": {"ppo.batch_size": 128, "ppo.gae_lambda": 0.9, "prefppo.num_envs": 16},
     "metaworld/sweep-into-v3": {"ppo.batch_size": 256, "prefppo.num_envs": 32},
@@ -294,12 +274,45 @@ def preset_suite(task: str) -> str:
     return suite if suite in SUITE_DEFAULTS else GENERIC_PRESET_SUITE
 
 
-def _baseline_presets(suite: str, name: str, reward_trainer: str) -> dict[str, Any]:
-    """The SURF or MRN rows of ``BASELINE_PRESETS`` for a run with that reward trainer only: a
-    run that does not read them keeps the fields' defaults, so the resolved config of every
-    run made before SURF and MRN existed is unchanged (a sweep resumes or skips it)."""
-    rows = {**BASELINE_PRESETS[suite], **BASELINE_PRESETS.get(name, {})}
-    return {key: value for key, value in rows.items() if key.split(".", 1)[0] == reward_trainer}
+def preset_layers(
+    name: str, algo: str = "pebble", profile: str = "paper", aux: str = "none", pixels: bool = False,
+    reward_trainer: str = "bt",
+) -> list[tuple[str, dict[str, Any]]]:
+    """The preset rows that apply to canonical task ``name``, in resolution order (a later row
+    wins), each as ``("TABLE[row]", values)``. The SURF and MRN rows of ``BASELINE_PRESETS``
+    apply to runs with that reward trainer only: a run that does not read them keeps the
+    fields' defaults, so the resolved config of every run made before SURF and MRN existed is
+    unchanged (a sweep resumes or skips it)."""
+    suite = preset_suite(name)
+
+    def baseline(row: str) -> dict[str, Any]:
+        return {k: v for k, v in BASELINE_PRESETS.get(row, {}).items() if k.split(".", 1)[0] == reward_trainer}
+
+    rows: list[tuple[str, dict[str, Any]]] = [
+        (f"SUITE_DEFAULTS[{suite}]", SUITE_DEFAULTS[suite]),
+        (f"TASK_PRESETS[{name}]", TASK_PRESETS.get(name, {})),
+        (f"GYM_TASK_PRESETS[{name}]", GYM_TASK_PRESETS.get(name, {})),
+        (f"REED_PRESETS[{suite}]", REED_PRESETS[suite]),
+        (f"REED_PRESETS[{name}]", REED_PRESETS.get(name, {})),
+        (f"BASELINE_PRESETS[{suite}]", baseline(suite)),
+        (f"BASELINE_PRESETS[{name}]", baseline(name)),
+    ]
+    if pixels:
+        rows += [(f"IMAGE_REED_PRESETS[{suite}]", IMAGE_REED_PRESETS.get(suite, {})),
+                 (f"IMAGE_REED_PRESETS[{name}]", IMAGE_REED_PRESETS.get(name, {}))]
+        if aux.startswith("image-aug-"):
+            rows.append(("IMAGE_AUG_PRESET", IMAGE_AUG_PRESET))
+    rows.append((f"PROFILES[{profile}]", PROFILES[profile]))
+    if algo in ("ppo", "prefppo"):
+        rows += [(f"PPO_PRESETS[{suite}]", PPO_PRESETS[suite]), (f"PPO_PRESETS[{name}]", PPO_PRESETS.get(name, {}))]
+        if profile == "bpref":
+            rows += [(f"BPREF_PPO_PRESETS[{suite}]", BPREF_PPO_PRESETS[suite]),
+                     (f"BPREF_PPO_PRESETS[{name}]", BPREF_PPO_PRESETS.get(name, {}))]
+        if profile == "demo":
+            rows.append(("DEMO_PPO_PROFILE", DEMO_PPO_PROFILE))
+        if algo == "prefppo":
+            rows.append(("RUNE_PPO_PRESET", RUNE_PPO_PRESET))
+    return [(label, row) for label, row in rows if row]
 
 
 def resolve_config(
@@ -325,28 +338,9 @@ def resolve_config(
     if reward_obs is not None:
         user["reward.obs"] = reward_obs
     pixels = user.get("reward.obs", "state") == "pixels"
-    layers = {
-        **SUITE_DEFAULTS[suite],
-        **TASK_PRESETS.get(name, {}),
-        **GYM_TASK_PRESETS.get(name, {}),
-        **REED_PRESETS[suite],
-        **REED_PRESETS.get(name, {}),
-        **_baseline_presets(suite, name, user.get("reward_trainer", "bt")),
-        **(IMAGE_REED_PRESETS.get(suite, {}) if pixels else {}),
-        **(IMAGE_REED_PRESETS.get(name, {}) if pixels else {}),
-        **(IMAGE_AUG_PRESET if pixels and aux.startswith("image-aug-") else {}),
-        **PROFILES[profile],
-    }
-    if algo in ("ppo", "prefppo"):
-        layers.update(PPO_PRESETS[suite])
-        layers.update(PPO_PRESETS.get(name, {}))
-        if profile == "bpref":
-            layers.update(BPREF_PPO_PRESETS[suite])
-            layers.update(BPREF_PPO_PRESETS.get(name, {}))
-        if profile == "demo":
-            layers.update(DEMO_PPO_PROFILE)
-        if algo == "prefppo":
-            layers.update(RUNE_PPO_PRESET)
+    layers: dict[str, Any] = {}
+    for _, row in preset_layers(name, algo, profile, aux, pixels, user.get("reward_trainer", "bt")):
+        layers.update(row)
     if aux != "none" or pixels:
         # REED and the image-aug ablation share the SAF network's encoders (paper Sec. 4, App.
         # "Image Aug. Task Details"); frames need its separate (conv) state encoder.

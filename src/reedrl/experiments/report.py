@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from reedrl import registry
 from reedrl.errors import ConfigError, ReportError, RunDirectoryError, UnknownNameError
 from reedrl.experiments import report_stats
 from reedrl.experiments.report_stats import Interval, Profile
@@ -82,20 +83,6 @@ METHOD_ORDER = (
 """Column order of the derived method names (the paper's: base, +SAF, +Distill, +Contrast),
 PEBBLE's then PrefPPO's; other names (labels) follow, alphabetically."""
 
-_DERIVED_AUX = {
-    "reed-distillation": "REED (distillation)",
-    "reed-contrastive": "REED (contrastive)",
-    "image-aug-distillation": "Image aug. (distillation)",
-    "image-aug-contrastive": "Image aug. (contrastive)",
-}
-_TRAINER_NAMES = {"surf": "SURF", "mrn": "MRN"}
-"""``reward_trainer`` -> its name in reports (the paper's Table 1 columns); ``bt`` adds nothing."""
-_PREFPPO_AUX = {
-    "reed-distillation": "distillation REED",
-    "reed-contrastive": "contrastive REED",
-    "image-aug-distillation": "distillation image aug.",
-    "image-aug-contrastive": "contrastive image aug.",
-}
 PIXELS_SUFFIX = " [pixels]"
 REFERENCE_METHOD = "SAC"
 PPO_REFERENCE_METHOD = "PPO"
@@ -209,44 +196,55 @@ def method_name(config: dict[str, Any], source_config: dict[str, Any] | None = N
     aux = config.get("aux", "none")
     if algo == "prefppo":
         return _prefppo_method_name(config, reward, aux)
-    trainer = _TRAINER_NAMES.get(config.get("reward_trainer", "bt"))  # configs older than SURF/MRN have none
+    trainer = _report_part("reward_trainer", config.get("reward_trainer", "bt")) or None  # older configs: none
+    network = _report_part("reward_network", reward.get("network", "base"))
+    bonus = config.get("bonus", "none")  # configs older than RUNE have no "bonus"
     if trainer is not None:
-        parts = [_DERIVED_AUX.get(aux, f"PEBBLE+{aux}") if aux != "none" else trainer]
+        parts = [_aux_part(aux) if aux != "none" else trainer]
         if aux != "none":
             parts.append(trainer)
-        elif reward.get("network", "base") == "saf":
-            parts.append("SAF")
-        if config.get("bonus", "none") == "rune":
-            parts.append("RUNE")
+        elif network:
+            parts.append(network)
+        if bonus != "none":
+            parts.append(_report_part("bonus", bonus))
         name = " + ".join(parts)
         return name + PIXELS_SUFFIX if reward.get("obs") == "pixels" else name
-    if aux in _DERIVED_AUX:
-        name = _DERIVED_AUX[aux]
-    elif aux == "none":
-        name = "PEBBLE+SAF" if reward.get("network", "base") == "saf" else "PEBBLE"
+    if aux != "none":
+        name = _aux_part(aux)
     else:
-        name = f"PEBBLE+{aux}"
-    if config.get("bonus", "none") == "rune":  # configs older than RUNE have no "bonus"
-        name += "+RUNE"
+        name = f"PEBBLE+{network}" if network else "PEBBLE"
+    if bonus != "none":
+        name += f"+{_report_part('bonus', bonus)}"
     if reward.get("obs") == "pixels":
         name += PIXELS_SUFFIX
     return name
 
 
+def _report_part(kind: str, name: str, prefppo: bool = False) -> str:
+    """``name``'s part in derived method names: its registered ``report_name`` (PrefPPO's own
+    where the paper's PrefPPO tables differ; empty adds nothing), or, for a name the registry
+    does not hold (a plugin not installed here), the name itself."""
+    method = registry.methods(kind).get(name)
+    if method is None:
+        return str(name)
+    return (method.prefppo_report_name or method.report_name) if prefppo else method.report_name
+
+
+def _aux_part(aux: str) -> str:
+    return _report_part("aux", aux) if aux in registry.methods("aux") and _report_part("aux", aux) else f"PEBBLE+{aux}"
+
+
 def _prefppo_method_name(config: dict[str, Any], reward: dict[str, Any], aux: str) -> str:
     """PrefPPO's names: "PrefPPO" and each addition after " + ", as the paper's PrefPPO tables."""
     parts = ["PrefPPO"]
-    if aux in _PREFPPO_AUX:
-        parts.append(_PREFPPO_AUX[aux])
-    elif aux == "none":
-        if reward.get("network", "base") == "saf":
-            parts.append("SAF")
-    else:
-        parts.append(str(aux))
-    if config.get("reward_trainer", "bt") in _TRAINER_NAMES:
-        parts.append(_TRAINER_NAMES[config["reward_trainer"]])
-    if config.get("bonus", "none") == "rune":
-        parts.append("RUNE")
+    if aux != "none":
+        parts.append(_report_part("aux", aux, prefppo=True) or str(aux))
+    elif network := _report_part("reward_network", reward.get("network", "base")):
+        parts.append(network)
+    if trainer := _report_part("reward_trainer", config.get("reward_trainer", "bt")):
+        parts.append(trainer)
+    if config.get("bonus", "none") != "none":
+        parts.append(_report_part("bonus", config["bonus"]))
     name = " + ".join(parts)
     # prefppo refuses pixel rewards today; a config from a reedrl that allows them still names itself
     return name + PIXELS_SUFFIX if reward.get("obs") == "pixels" else name

@@ -63,11 +63,10 @@ from typing import Any
 
 import yaml
 
+from reedrl import registry
 from reedrl.envs import canonical_task_name
 from reedrl.errors import ConfigError, ReedrlError, RunDirectoryError
 from reedrl.experiments.config import (
-    ALGORITHMS,
-    AUXILIARY_TASKS,
     FREE_MAPPINGS,
     PREFERENCE_ALGORITHMS,
     RunConfig,
@@ -75,7 +74,6 @@ from reedrl.experiments.config import (
 )
 from reedrl.experiments.presets import PROFILES, resolve_config
 from reedrl.experiments.rundir import CONFIG_FILE, RunDirectory
-from reedrl.rewards.ensemble import REWARD_NETWORKS
 
 SPEC_KEYS = ("name", "out", "profile", "base", "methods", "grid")
 METHOD_KEYS = ("algo", "aux", "reward_net", "overrides", "reward_from")
@@ -549,6 +547,13 @@ def _check_config_key(key: str, where: str) -> None:
         raise ConfigError(f"{where}: {key} is a group; set one of its keys: {', '.join(sorted(node))}")
 
 
+def _registered_value(method: str, key: str, kind: str, value: Any) -> None:
+    """ConfigError naming ``methods.METHOD.KEY`` unless ``value`` is a registered ``kind``."""
+    valid = registry.names(kind)
+    if value not in valid:
+        raise ConfigError(f"methods.{method}.{key}: unknown {registry.KINDS[kind]} {value!r}; valid choices: {', '.join(valid)}")
+
+
 def _method(name: str, value: Any) -> MethodSpec:
     if not _NAME_PART.match(name) or "=" in name:
         raise ConfigError(f"method name {name!r} must be letters, digits and . _ + - (it is part of run names)")
@@ -558,20 +563,16 @@ def _method(name: str, value: Any) -> MethodSpec:
     if reward_from is not None and not isinstance(reward_from, str):
         raise ConfigError(f"methods.{name}.reward_from must be a method name, got {reward_from!r}")
     if "algo" not in data and reward_from is None:
-        raise ConfigError(f"methods.{name} needs algo ({', '.join(ALGORITHMS)})")
+        raise ConfigError(f"methods.{name} needs algo ({', '.join(registry.names('algo'))})")
     algo = data.get("algo", "sac")
-    if algo not in ALGORITHMS:
-        raise ConfigError(f"methods.{name}.algo: unknown algo {algo!r}; valid choices: {', '.join(ALGORITHMS)}")
+    _registered_value(name, "algo", "algo", algo)
     if reward_from is not None and algo != "sac":
         raise ConfigError(f"methods.{name}: reward_from needs algo sac (SAC trains on the frozen reward), got {algo}")
     aux = data.get("aux", "none")
-    if aux not in AUXILIARY_TASKS:
-        raise ConfigError(f"methods.{name}.aux: unknown aux {aux!r}; valid choices: {', '.join(AUXILIARY_TASKS)}")
+    _registered_value(name, "aux", "aux", aux)
     reward_net = data.get("reward_net")
-    if reward_net is not None and reward_net not in REWARD_NETWORKS:
-        raise ConfigError(
-            f"methods.{name}.reward_net: unknown reward network {reward_net!r}; valid choices: {', '.join(REWARD_NETWORKS)}"
-        )
+    if reward_net is not None:
+        _registered_value(name, "reward_net", "reward_network", reward_net)
     overrides = _overrides(data.get("overrides") or {}, f"methods.{name}.overrides")
     return MethodSpec(name=name, algo=algo, aux=aux, reward_net=reward_net, overrides=overrides, reward_from=reward_from)
 

@@ -30,6 +30,16 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+def _method_help(kind: str, default: str, lead: str = "") -> str:
+    """A method flag's help: its registered choices (reedrl.registry), each with its line."""
+    from reedrl import registry
+
+    choices = "; ".join(f"{m.name}{' (default)' if m.name == default else ''}: {m.description}"
+                        for m in registry.methods(kind).values())
+    text = f"{lead}: {choices}" if lead else choices
+    return text.replace("%", "%%")  # argparse formats help with %
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="reedrl", description="Preference-based RL: PEBBLE, REED and baselines.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -41,29 +51,19 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--accept-label-loss", action="store_true",
                        help="with --resume: go on although the preference log lacks labels its checkpoint counted "
                             "(missing or damaged; the damaged file is kept beside it)")
-    train.add_argument("--algo", default="pebble", help="sac or ppo (ground-truth reward), pebble (default) or prefppo")
-    train.add_argument(
-        "--aux", default="none",
-        help="reward auxiliary task: none, reed-distillation, reed-contrastive (REED, paper Sec. 4), "
-        "image-aug-distillation, image-aug-contrastive (the image-augmentation SSL ablation; needs --reward-obs pixels)",
-    )
-    train.add_argument(
-        "--bonus", help="exploration bonus on the learned reward: none (default) or rune (RUNE: the reward ensemble's std)"
-    )
-    train.add_argument(
-        "--reward-trainer", help="how the reward learns from labels: bt (default, PEBBLE's Bradley-Terry), surf (SURF: "
-        "pseudo-labels on temporal crops) or mrn (MRN: plus a bilevel step through SAC's critic; --algo pebble)",
-    )
-    train.add_argument("--reward-net", help="reward network: base (PEBBLE) or saf (the SAF ablation; REED and pixels imply saf)")
+    train.add_argument("--algo", default="pebble", help=_method_help("algo", "pebble"))
+    train.add_argument("--aux", default="none", help=_method_help("aux", "none", "reward auxiliary task"))
+    train.add_argument("--bonus", help=_method_help("bonus", "none", "exploration bonus on the learned reward"))
+    train.add_argument("--reward-trainer", help=_method_help("reward_trainer", "bt", "how the reward learns from labels"))
+    train.add_argument("--reward-net", help=_method_help("reward_network", "base", "reward network"))
     train.add_argument(
         "--reward-obs",
         help="what the reward model observes: state (default) or pixels (50x50 frames rendered off-screen, "
         "RGB for DMC, grayscale for MetaWorld; the policy still acts on state; MUJOCO_GL defaults to egl)",
     )
     train.add_argument("--profile", default="paper", help="preset bundle: paper (default), bpref (B-Pref's PrefPPO settings) or demo (a few CPU minutes)")
-    train.add_argument("--teacher", help="synthetic teacher: oracle, mistake, noisy, skip, myopic, equal; "
-                       "or human (label in the browser; --set human.mode=async, human.host=..., human.port=...)")
-    train.add_argument("--sampler", help="query sampler: uniform, disagreement, entropy, kcenter, ...")
+    train.add_argument("--teacher", help=_method_help("teacher", "oracle", "who labels the queries"))
+    train.add_argument("--sampler", help=_method_help("sampler", "disagreement", "query sampler"))
     train.add_argument("--feedback", type=int, help="total query budget (M follows the paper's table)")
     train.add_argument("--reward-from", metavar="RUN_DIR", help="reward reuse: train SAC (--algo sac) on the frozen learned reward of a finished run")
     train.add_argument("--seed", type=int, default=0)

@@ -1,7 +1,8 @@
 """Reward trainers by name (``reward_trainer`` in the run config, ``--reward-trainer``).
 
-Every trainer follows :class:`reedrl.algorithms.hooks.RewardTrainer` (``train``,
-``state_dict``, ``load_state_dict``):
+Trainers are declared in the method registry (``reedrl.registry``, kind ``reward_trainer``;
+reedrl's in :mod:`reedrl.registry.builtin`). Every trainer follows
+:class:`reedrl.algorithms.hooks.RewardTrainer` (``train``, ``state_dict``, ``load_state_dict``):
 
 - ``bt``: PEBBLE/B-Pref's Bradley-Terry trainer (:mod:`reedrl.rewards.trainer`);
 - ``surf``: SURF's semi-supervised, temporally cropped update (:mod:`reedrl.rewards.trainers.surf`);
@@ -13,16 +14,18 @@ Every trainer follows :class:`reedrl.algorithms.hooks.RewardTrainer` (``train``,
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from reedrl.errors import UnknownNameError
+from reedrl import registry
 from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.surf import SURFConfig
 from reedrl.rewards.trainer import PreferenceRewardTrainer
 from reedrl.rewards.trainers.surf import SURFRewardTrainer
 
-REWARD_TRAINERS = ("bt", "surf", "mrn")
-
+if TYPE_CHECKING:
+    from reedrl.algorithms.hooks import RewardTrainer
 
 def make_reward_trainer(
     name: str,
@@ -32,14 +35,31 @@ def make_reward_trainer(
     surf: SURFConfig | None = None,
     segment_length: int = 50,
     recent_episodes: int = 100,
-) -> PreferenceRewardTrainer | SURFRewardTrainer:
-    """The trainer ``name`` over ``ensemble``; ``surf``, ``segment_length`` (l) and
-    ``recent_episodes`` are SURF's."""
-    if name in ("bt", "mrn"):
-        return PreferenceRewardTrainer(ensemble, config, rng=rng)
-    if name == "surf":
-        return SURFRewardTrainer(ensemble, config, surf or SURFConfig(), segment_length, rng, recent_episodes)
-    raise UnknownNameError("reward trainer", name, REWARD_TRAINERS)
+) -> RewardTrainer:
+    """The registered trainer ``name`` (``reedrl.registry``, kind ``reward_trainer``) over
+    ``ensemble``; ``surf``, ``segment_length`` (l) and ``recent_episodes`` are SURF's."""
+    build = registry.get("reward_trainer", name).build
+    assert build is not None
+    return build(ensemble, config, rng, surf=surf, segment_length=segment_length, recent_episodes=recent_episodes)
 
 
-__all__ = ["REWARD_TRAINERS", "SURFRewardTrainer", "make_reward_trainer"]
+def build_bradley_terry(
+    ensemble: RewardEnsemble, config: RewardModelConfig, rng: np.random.Generator, **_: object
+) -> PreferenceRewardTrainer:
+    """``bt`` and ``mrn``: PEBBLE's Bradley-Terry trainer (MRN's bilevel step is the loop's)."""
+    return PreferenceRewardTrainer(ensemble, config, rng=rng)
+
+
+def build_surf(
+    ensemble: RewardEnsemble,
+    config: RewardModelConfig,
+    rng: np.random.Generator,
+    surf: SURFConfig | None = None,
+    segment_length: int = 50,
+    recent_episodes: int = 100,
+) -> SURFRewardTrainer:
+    """``surf``: SURF's semi-supervised trainer."""
+    return SURFRewardTrainer(ensemble, config, surf or SURFConfig(), segment_length, rng, recent_episodes)
+
+
+__all__ = ["SURFRewardTrainer", "build_bradley_terry", "build_surf", "make_reward_trainer"]
