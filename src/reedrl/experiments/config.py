@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import functools
+import inspect
 import json
+import textwrap
 import types
 import typing
 from dataclasses import dataclass, field
@@ -313,3 +317,26 @@ def nested_update(data: dict[str, Any], dotted: dict[str, Any]) -> dict[str, Any
             raise ConfigError(f"unknown config key {key}; valid keys here: {valid}")
         node[parts[-1]] = value
     return result
+
+
+def field_docstring(key: str) -> str:
+    """The docstring written under config field ``key`` (dotted, ``pebble.feedback``), on one
+    line with reST markup dropped: what ``--help`` and ``reedrl tasks`` show for it."""
+    cls: Any = RunConfig
+    parts = key.split(".")
+    for part in parts[:-1]:
+        cls = typing.get_type_hints(cls)[part]
+    return _attribute_docstrings(cls).get(parts[-1], "")
+
+
+@functools.cache
+def _attribute_docstrings(cls: type) -> dict[str, str]:
+    """Field name -> the string literal right after its annotated assignment in ``cls``'s source."""
+    source = textwrap.dedent(inspect.getsource(cls))
+    body = ast.parse(source).body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node, following in zip(body, body[1:], strict=False):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(following, ast.Expr)
+                and isinstance(following.value, ast.Constant) and isinstance(following.value.value, str)):
+            docs[node.target.id] = " ".join(following.value.value.replace("``", "").split())
+    return docs

@@ -40,6 +40,14 @@ def _method_help(kind: str, default: str, lead: str = "") -> str:
     return text.replace("%", "%%")  # argparse formats help with %
 
 
+def _field_help(key: str, note: str = "") -> str:
+    """A flag's help: the docstring of the config field it sets (reedrl.experiments.config)."""
+    from reedrl.experiments.config import field_docstring
+
+    text = f"{field_docstring(key)} [{key}{'; ' + note if note else ''}]"
+    return text.replace("%", "%%")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="reedrl", description="Preference-based RL: PEBBLE, REED and baselines.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -56,19 +64,15 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--bonus", help=_method_help("bonus", "none", "exploration bonus on the learned reward"))
     train.add_argument("--reward-trainer", help=_method_help("reward_trainer", "bt", "how the reward learns from labels"))
     train.add_argument("--reward-net", help=_method_help("reward_network", "base", "reward network"))
-    train.add_argument(
-        "--reward-obs",
-        help="what the reward model observes: state (default) or pixels (50x50 frames rendered off-screen, "
-        "RGB for DMC, grayscale for MetaWorld; the policy still acts on state; MUJOCO_GL defaults to egl)",
-    )
+    train.add_argument("--reward-obs", help=_field_help("reward.obs", "the policy still acts on state; MUJOCO_GL defaults to egl"))
     train.add_argument("--profile", default="paper", help="preset bundle: paper (default), bpref (B-Pref's PrefPPO settings) or demo (a few CPU minutes)")
     train.add_argument("--teacher", help=_method_help("teacher", "oracle", "who labels the queries"))
     train.add_argument("--sampler", help=_method_help("sampler", "disagreement", "query sampler"))
-    train.add_argument("--feedback", type=int, help="total query budget (M follows the paper's table)")
+    train.add_argument("--feedback", type=int, help=_field_help("pebble.feedback", "M follows the paper's table"))
     train.add_argument("--reward-from", metavar="RUN_DIR", help="reward reuse: train SAC (--algo sac) on the frozen learned reward of a finished run")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--steps", type=int, help="environment steps")
-    train.add_argument("--device", default=None, help="auto (default: CUDA when present), cpu, cuda[:N]")
+    train.add_argument("--seed", type=int, default=0, help=_field_help("seed"))
+    train.add_argument("--steps", type=int, help=_field_help("steps", "default: the task's preset"))
+    train.add_argument("--device", default=None, help=_field_help("device"))
     train.add_argument("--out", default="runs", help="parent folder of run directories (default: runs)")
     train.add_argument("--name", help="run directory name (default: TASK-ALGO-sSEED)")
     train.add_argument(
