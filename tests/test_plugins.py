@@ -9,12 +9,13 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 import yaml
 
 from reedrl import registry
 from reedrl.errors import ConfigError
-from tests.conftest import TINY, cli_env, run_cli
+from tests.conftest import TINY, cli_env, run_cli, run_cli_dying_after_checkpoint
 
 PLUGIN = '''
 """A reedrl plugin: a sampler that takes the first candidates, a trainer that counts pairs."""
@@ -22,6 +23,7 @@ PLUGIN = '''
 import numpy as np
 
 import reedrl
+from reedrl.algorithms.hooks import LoopHook
 from reedrl.rewards.trainer import PreferenceRewardTrainer
 
 
@@ -48,7 +50,64 @@ class CountingBT(PreferenceRewardTrainer):
         return {**metrics, "demo/total_pairs": float(self.total_pairs)}
 
 
+class FirstWins:
+    """A teacher that always prefers the first segment."""
+
+    name, costly, asks_person = "first-wins", False, False
+
+    def __init__(self, segment_length, episode_length, seed, **overrides):
+        self.references = []
+
+    def label(self, rewards_1, rewards_2):
+        return np.ones(len(rewards_1))
+
+    def update_reference(self, mean_episode_return):
+        self.references.append(mean_episode_return)
+
+    def state_dict(self):
+        return {"references": list(self.references)}
+
+    def load_state_dict(self, state):
+        self.references = list(state["references"])
+
+
+class SessionCounter(LoopHook):
+    """An auxiliary task that only counts the sessions it was run in."""
+
+    def __init__(self, reward_model, generator, config):
+        self.sessions = 0
+
+    def before_reward_update(self, context):
+        self.sessions += 1
+        return {"counter/sessions": float(self.sessions)}
+
+    def state_dict(self):
+        return {"sessions": self.sessions}
+
+    def load_state_dict(self, state):
+        self.sessions = state["sessions"]
+
+
+class ConstantBonus:
+    """A bonus of 1 on every transition, weighted 0.25."""
+
+    metric_prefix = "constant"
+
+    def __init__(self, config):
+        pass
+
+    def score(self, reward_model, obs, actions):
+        rewards = reward_model.predict(obs, actions)
+        return rewards, np.ones_like(rewards)
+
+    def weight(self, step):
+        return 0.25
+
+
 def register():
+    reedrl.register("teacher", "first-wins", FirstWins, description="always the first segment (a plugin's)")
+    reedrl.register("aux", "session-counter", SessionCounter, description="counts sessions (a plugin's)")
+    reedrl.register("bonus", "constant", ConstantBonus, description="a constant bonus (a plugin's)")
     reedrl.register("sampler", "first-pairs", lambda candidate_multiplier=10: FirstPairs(candidate_multiplier),
                     description="the first candidates (a plugin's)", citation="tests/test_plugins.py")
     reedrl.register("reward_trainer", "counting-bt", lambda ensemble, config, rng, **_: CountingBT(ensemble, config, rng),
@@ -113,6 +172,26 @@ def test_a_plugins_sampler_and_reward_trainer_train_sweep_and_report(plugin_path
     assert "CountingBT" in text  # the derived name of a PEBBLE run with the plugin's trainer
 
 
+def test_a_plugins_teacher_auxiliary_task_and_bonus_train(plugin_path, tmp_path):
+    # killed after the checkpoint at 600 (one session held), then resumed: the hook's and the
+    # teacher's states come back from the checkpoint
+    killed = run_cli_dying_after_checkpoint(600, "train", "point-reach", "--teacher", "first-wins", "--aux", "session-counter",
+                                            "--bonus", "constant", "--steps", "1000", "--out", str(tmp_path), "--name", "run",
+                                            "--no-progress", *TINY)
+    assert killed.returncode == -9, killed.stderr
+    done = run_cli("train", "--resume", str(tmp_path / "run"), "--no-progress")
+    assert done.returncode == 0, done.stderr
+    sessions = read_csv(tmp_path / "run" / "sessions.csv")
+    assert [float(row["counter/sessions"]) for row in sessions] == [1.0, 2.0, 3.0]  # the hook ran in each session
+    assert [float(row["constant/beta"]) for row in sessions] == [0.25] * 3  # the bonus relabelled the buffer
+    assert [float(row["constant/bonus_mean"]) for row in sessions] == [1.0] * 3
+    from reedrl.data.preferences import PreferenceDataset
+
+    log = PreferenceDataset.open(tmp_path / "run" / "preferences.log")
+    labels = np.concatenate([log.session_labels(i) for i in log.session_ids])
+    assert len(labels) == 30 and (labels == 1.0).all()  # every label the plugin teacher's
+
+
 def test_register_refuses_a_name_taken_and_a_bad_kind():
     with pytest.raises(ConfigError, match="sampler 'uniform' is already registered \\(by reedrl\\)"):
         registry.register("sampler", "uniform", description="x")
@@ -143,6 +222,9 @@ def test_the_registry_and_the_component_tables_agree():
     for kind in ("sampler", "reward_trainer", "teacher"):
         for method in registry.methods(kind).values():
             assert method.description and (method.build is not None or method.name == "human"), (kind, method.name)
+    for kind in ("aux", "bonus"):  # every one but "none" is built through its registry entry
+        for method in registry.methods(kind).values():
+            assert (method.build is None) == (method.name == "none"), (kind, method.name)
 
 
 def test_a_registered_task_trains_with_the_generic_preset(tmp_path):

@@ -11,6 +11,7 @@ from reedrl.agents.sac import SACAgent, SACConfig
 from reedrl.algorithms.config import PebbleConfig
 from reedrl.algorithms.mrn import BilevelUpdate, MRNConfig, outer_loss
 from reedrl.algorithms.pebble import PebbleLoop
+from reedrl.algorithms.preference import PreferenceLearner
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.data.transitions import TransitionBatch
@@ -107,7 +108,7 @@ def test_loop_runs_bilevel_steps_on_mrns_schedule_then_relabels(tmp_path, monkey
                  "pebble.queries_per_session": 10, "eval_episodes": 1, "checkpoint_every": 400}
     config = resolve_config("toy/point-reach", algo="pebble", overrides=overrides)
     meta_steps, relabels, sac_updates = [], [], []
-    original_update, original_relabel = BilevelUpdate.update, PebbleLoop._relabel
+    original_update, original_relabel = BilevelUpdate.update, PreferenceLearner.relabel
 
     def update(self, agent, batch):
         meta_steps.append(self_loop[0].state.step)
@@ -131,7 +132,7 @@ def test_loop_runs_bilevel_steps_on_mrns_schedule_then_relabels(tmp_path, monkey
 
     monkeypatch.setattr(BilevelUpdate, "update", update)
     monkeypatch.setattr(PebbleLoop, "__init__", init)
-    monkeypatch.setattr(PebbleLoop, "_relabel", lambda self, m: (relabels.append(self.state.step), original_relabel(self, m)))
+    monkeypatch.setattr(PreferenceLearner, "relabel", lambda self, state, buffer: (relabels.append(state.step), original_relabel(self, state, buffer))[1])
     summary = train(new_run(config, tmp_path), progress=False)
     assert summary["feedback_used"] == 20  # sessions at 1000 and 1500
     # step > 1000 (the reset step is not one), every 100, while feedback remains: none after 1500's session
@@ -146,7 +147,7 @@ def test_a_bilevel_step_with_no_labelled_pair_falls_back_to_the_plain_sac_update
                  "pebble.queries_per_session": 10, "eval_episodes": 1, "checkpoint_every": 400}
     config = resolve_config("toy/point-reach", algo="pebble", overrides=overrides)
     loops, sac_updates, relabels, bilevel_calls = [], [], [], []
-    original_init, original_relabel, original_agent_update = PebbleLoop.__init__, PebbleLoop._relabel, SACAgent.update
+    original_init, original_relabel, original_agent_update = PebbleLoop.__init__, PreferenceLearner.relabel, SACAgent.update
 
     def init(self, *args, **kwargs):
         original_init(self, *args, **kwargs)
@@ -159,7 +160,7 @@ def test_a_bilevel_step_with_no_labelled_pair_falls_back_to_the_plain_sac_update
     monkeypatch.setattr(SyntheticTeacher, "label", lambda self, r1, r2: np.full(len(r1), np.nan))
     monkeypatch.setattr(PebbleLoop, "__init__", init)
     monkeypatch.setattr(SACAgent, "update", agent_update)
-    monkeypatch.setattr(PebbleLoop, "_relabel", lambda self, m: (relabels.append(self.state.step), original_relabel(self, m)))
+    monkeypatch.setattr(PreferenceLearner, "relabel", lambda self, state, buffer: (relabels.append(state.step), original_relabel(self, state, buffer))[1])
     original_bilevel = BilevelUpdate.update
     monkeypatch.setattr(BilevelUpdate, "update", lambda self, a, b: (bilevel_calls.append(loops[0].state.step), original_bilevel(self, a, b))[1])
 

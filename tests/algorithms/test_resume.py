@@ -67,8 +67,8 @@ _CRASH_AFTER_SESSION = """
 import os, sys
 from reedrl.algorithms.pebble import PebbleLoop
 original = PebbleLoop._feedback_session
-def crash(self, first):
-    original(self, first)
+def crash(self):
+    original(self)
     if self.state.step >= 150:
         os._exit(9)
 PebbleLoop._feedback_session = crash

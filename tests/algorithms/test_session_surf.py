@@ -7,14 +7,14 @@ import copy
 import numpy as np
 import pytest
 
+from reedrl import registry
 from reedrl.algorithms.pebble import LoopState
-from reedrl.algorithms.session import session_for
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.experiments.presets import resolve_config
 from reedrl.experiments.run import build_components, new_run, train
 from reedrl.human.config import HUMAN_TEACHER
-from reedrl.queries import SAMPLERS
+from reedrl.queries import make_sampler
 from reedrl.rewards.trainers import SURFRewardTrainer
 from reedrl.teachers import TEACHER_PRESETS
 
@@ -49,7 +49,7 @@ def test_surf_sessions_store_wide_segments_label_the_centre_and_grow_the_pool(tm
 
 
 # ---------------------------------------------------------------------- every sampler x every synthetic teacher
-SAMPLER_NAMES = sorted(SAMPLERS)  # a new sampler or preset is covered as soon as it is registered
+SAMPLER_NAMES = sorted(registry.names("sampler"))  # a new sampler or preset is covered as soon as it is registered
 SYNTHETIC_TEACHERS = sorted(name for name in TEACHER_PRESETS if name != HUMAN_TEACHER)
 LABEL_VALUES = (0.0, 0.5, 1.0)
 
@@ -80,29 +80,30 @@ def test_surf_sessions_work_with_every_sampler_and_synthetic_teacher(tmp_path, m
                  "surf.reward_update": 5, "surf.inv_label_ratio": ratio}
     config = resolve_config("toy/point-reach", algo="pebble", overrides=overrides)
     parts = build_components(config, new_run(config, tmp_path), resume=False)
-    assert isinstance(parts.sampler, SAMPLERS[sampler]) and parts.teacher.name == teacher
-    assert isinstance(parts.reward_trainer, SURFRewardTrainer)
+    learner = parts.learner
+    assert type(learner.sampler) is type(make_sampler(sampler)) and learner.teacher.name == teacher
+    assert isinstance(learner.reward_trainer, SURFRewardTrainer)
     length, w = config.pebble.segment_length, config.surf.window
     S = length + 2 * w
-    assert w > 0 and config.stored_segment_length == S and parts.teacher.segment_length == length
+    assert w > 0 and config.stored_segment_length == S and learner.teacher.segment_length == length
 
-    buffer, log, pool = parts.buffer, parts.preferences, parts.reward_trainer.pool
+    buffer, log, pool = parts.buffer, learner.preferences, learner.reward_trainer.pool
     episode_length = parts.env.episode_length
     _fill_toy_buffer(buffer, episode_length, episodes=12, rng=np.random.default_rng(0))
     mean_return = float(buffer.recent_episode_returns(config.pebble.reference_episodes).mean())
 
     # Replicas of the teacher, same random stream and thresholds: one is shown the centre l
     # steps, the other the whole stored l + 2w (SURF must not label on that).
-    centre_teacher, wide_teacher = copy.deepcopy(parts.teacher), copy.deepcopy(parts.teacher)
+    centre_teacher, wide_teacher = copy.deepcopy(learner.teacher), copy.deepcopy(learner.teacher)
 
     selected, trained = [], []
-    select = parts.sampler.select
+    select = learner.sampler.select
 
     def spy_select(candidates, num_queries, *args):
         selected.append((len(candidates), candidates.first.obs.shape[1], candidates.second.obs.shape[1], num_queries))
         return select(candidates, num_queries, *args)
 
-    monkeypatch.setattr(parts.sampler, "select", spy_select)
+    monkeypatch.setattr(learner.sampler, "select", spy_select)
     original_train = SURFRewardTrainer.train
 
     def spy_train(self, *arrays, batch_size=None, unlabelled=None):
@@ -111,8 +112,8 @@ def test_surf_sessions_work_with_every_sampler_and_synthetic_teacher(tmp_path, m
 
     monkeypatch.setattr(SURFRewardTrainer, "train", spy_train)
 
-    session = session_for(parts)
-    assert session is not None and session.stored_length == S and session.unlabelled is pool
+    session = learner.session
+    assert session.stored_length == S and session.unlabelled is pool
     state = LoopState(step=len(buffer))
     all_labels, wide_labels = [], []
     for i, first in enumerate((True, False)):  # the loop's first session is uniform, later ones use the sampler
@@ -141,11 +142,11 @@ def test_surf_sessions_work_with_every_sampler_and_synthetic_teacher(tmp_path, m
         skipped = np.isnan(labels)
         assert np.isin(labels[~skipped], LABEL_VALUES).all()
         returns_1, returns_2 = r1[:, w : S - w].sum(1), r2[:, w : S - w].sum(1)
-        if parts.teacher.config.eps_skip == 0:
+        if learner.teacher.config.eps_skip == 0:
             assert not skipped.any()
         else:
-            np.testing.assert_array_equal(skipped, np.maximum(returns_1, returns_2) < parts.teacher.thres_skip)
-        if parts.teacher.config.gamma == 1:
+            np.testing.assert_array_equal(skipped, np.maximum(returns_1, returns_2) < learner.teacher.thres_skip)
+        if learner.teacher.config.gamma == 1:
             assert (labels[~skipped & (returns_1 == returns_2)] == 0.5).all()
 
         # counts: M queries logged, the non-skipped ones labelled, M * inv_label_ratio unlabelled pairs
@@ -158,7 +159,7 @@ def test_surf_sessions_work_with_every_sampler_and_synthetic_teacher(tmp_path, m
         state.sessions += 1
 
     # the sampler ranked M * candidate_multiplier candidates of l + 2w steps at the second session
-    assert selected == [(M * parts.sampler.candidate_multiplier, S, S, M)]
+    assert selected == [(M * learner.sampler.candidate_multiplier, S, S, M)]
     # the trainer got every labelled pair and the whole pool, all of l + 2w steps
     labelled_counts = np.cumsum([np.count_nonzero(~np.isnan(labels)) for labels in all_labels])
     expected = [((n, S, buffer.obs_dim), (n, S, buffer.act_dim), ((k * M * ratio, S, buffer.obs_dim), (k * M * ratio, S, buffer.act_dim)))
@@ -167,5 +168,5 @@ def test_surf_sessions_work_with_every_sampler_and_synthetic_teacher(tmp_path, m
     # the data is such that the whole l + 2w would have labelled differently: the check above discriminates
     stored, wide = np.concatenate(all_labels), np.concatenate(wide_labels).astype(np.float32)
     assert np.isnan(stored).sum() + np.isin(stored, LABEL_VALUES).sum() == 2 * M
-    if parts.teacher.config.deterministic:
+    if learner.teacher.config.deterministic:
         assert not np.array_equal(stored, wide, equal_nan=True)

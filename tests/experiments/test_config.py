@@ -3,9 +3,15 @@ import warnings
 
 import pytest
 
+from reedrl.algorithms.config import PebbleConfig
 from reedrl.errors import BudgetWarning, ConfigError, UnknownNameError
 from reedrl.experiments.config import RunConfig, parse_override
-from reedrl.experiments.presets import QUERIES_PER_SESSION, TASK_PRESETS, resolve_config
+from reedrl.experiments.presets import (
+    QUERIES_PER_SESSION,
+    TASK_PRESETS,
+    resolve_config,
+    spendable_feedback,
+)
 
 
 def test_presets_follow_the_paper_tables():
@@ -36,7 +42,6 @@ def test_feedback_amount_selects_queries_per_session(suite, task):
         assert config.pebble.queries_per_session == m
         # the paper sets M so that feedback always ends at the same episode
         assert config.pebble.feedback_requested in (None, budget)
-        assert config.pebble.num_sessions == -(-config.pebble.feedback // m)
 
 
 # Paper T3/T4 MetaWorld: 500k steps (1M sweep-into), K = 5k, first session at 1000 + 9000.
@@ -51,7 +56,7 @@ def test_a_paper_budget_its_schedule_cannot_spend_warns_and_resolves_to_what_it_
     with pytest.warns(BudgetWarning, match=f"pebble.feedback={SPENDABLE[task, budget]} "):
         config = resolve_config(task, overrides={"pebble.feedback": budget})
     assert (config.pebble.feedback, config.pebble.feedback_requested) == (SPENDABLE[task, budget], budget)
-    assert config.pebble.spendable_feedback(config.steps) == config.pebble.feedback
+    assert spendable_feedback(config) == config.pebble.feedback
     assert json.loads(config.to_json())["pebble"]["feedback_requested"] == budget  # written to config.json
 
 
@@ -62,7 +67,7 @@ def test_dmc_paper_budgets_are_spendable_and_warn_nothing():
             for budget in QUERIES_PER_SESSION["dmc"]:
                 config = resolve_config(task, overrides={"pebble.feedback": budget})
                 assert config.pebble.feedback_requested is None
-                assert config.pebble.spendable_feedback(config.steps) == budget
+                assert spendable_feedback(config) == budget
 
 
 @pytest.mark.parametrize("overrides,fields", [
@@ -76,13 +81,14 @@ def test_an_explicit_schedule_that_cannot_spend_the_budget_is_an_error_naming_th
 
 
 def test_spendable_feedback_counts_sessions_below_the_last_step():
-    from reedrl.algorithms.config import PebbleConfig
+    def spendable(steps: int) -> int:
+        pebble = PebbleConfig(num_seed_steps=10, num_unsup_steps=90, feedback=100, queries_per_session=10, session_every=50)
+        return spendable_feedback(RunConfig(task="toy/point-reach", steps=steps, pebble=pebble))
 
-    pebble = PebbleConfig(num_seed_steps=10, num_unsup_steps=90, feedback=100, queries_per_session=10, session_every=50)
-    assert pebble.spendable_feedback(100) == 0  # the first session would be at step 100
-    assert pebble.spendable_feedback(101) == 10
-    assert pebble.spendable_feedback(151) == 20 and pebble.spendable_feedback(150) == 10
-    assert pebble.spendable_feedback(10_000) == 100  # capped by the budget
+    assert spendable(100) == 0  # the first session would be at step 100
+    assert spendable(101) == 10
+    assert spendable(151) == 20 and spendable(150) == 10
+    assert spendable(10_000) == 100  # capped by the budget
 
 
 def test_feedback_outside_the_table_needs_explicit_m():

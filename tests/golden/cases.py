@@ -48,14 +48,26 @@ _PPO_METHODS = {
 }
 
 
+_TOY_HUMAN = ["toy/point-reach", "--steps", "2000", "--set", "pebble.feedback=16", "--set", "pebble.queries_per_session=8",
+              "--set", "reward.max_epochs=5", "--set", "sac.batch_size=64", "--set", "checkpoint_every=500",
+              "--set", "human.clip_size=32", "--set", "threads=1"]
+
 CASES: dict[str, list[str]] = {
     **{f"toy-{name}": ["train", *_TOY, *method, "--set", "threads=1"] for name, method in _METHODS.items()},
     **{f"walker-{name}": ["train", *_WALKER, *method] for name, method in _METHODS.items()},
     **{f"toy-{name}": ["train", *_TOY_PPO, *method, "--set", "threads=1"] for name, method in _PPO_METHODS.items()},
     **{f"walker-{name}": ["train", *_WALKER_PPO, *method] for name, method in _PPO_METHODS.items()},
+    # The human teacher in wait mode, answered over HTTP by a script as the oracle would.
+    "toy-pebble-human": ["train", *_TOY_HUMAN, "--algo", "pebble", "--teacher", "human"],
 }
 """Case name -> ``reedrl`` arguments (``--out``/``--name`` are added)."""
 
 
 def pinned_env(base: dict[str, str]) -> dict[str, str]:
     return {**base, **PINNED_ENV, "PYTHONHASHSEED": "0", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+
+HUMAN_CASES: dict[str, int] = {"toy-pebble-human": 16}
+"""Cases labelled by a scripted person: case -> the queries it answers over HTTP. Their
+``human/`` folder (the store's timestamps, clips, the token) is compared as the store's
+answers only (``human/answers``: query, session, index, side shown, choice, labeller)."""

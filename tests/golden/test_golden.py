@@ -1,18 +1,36 @@
 """The code reproduces every golden run's directory (issue 27: behaviour unchanged while the
-code is reorganised), file for file, timing columns aside; see ``cases.py``."""
+code is reorganised), file for file, timing columns aside; see ``cases.py`` and ``make.py``."""
 
-import json
+import warnings
 
 import pytest
 
 from tests.golden.cases import CASES
-from tests.golden.make import GOLDEN_DIR, run_case
+from tests.golden.make import committed_files, files_at_commit, golden_commit, run_case
+
+
+def _differing(got: dict[str, str], expected: dict[str, str]) -> list[str]:
+    return sorted(file for file in set(got) | set(expected) if got.get(file) != expected.get(file))
 
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_a_golden_run_is_reproduced_file_for_file(tmp_path, name):
-    golden = json.loads((GOLDEN_DIR / f"{name}.json").read_text())
-    got = run_case(name, tmp_path)
-    assert sorted(got) == sorted(golden), "the run directory's files differ"
-    differing = [file for file in golden if got[file] != golden[file]]
-    assert not differing, f"{name}: {differing} differ from tests/golden/expected/{name}.json (python -m tests.golden.make {name} rewrites it)"
+    (tmp_path / "new").mkdir()
+    got = run_case(name, tmp_path / "new")
+    committed = committed_files(name)
+    if not _differing(got, committed):
+        return
+    # Not the committed files: this CPU's kernels, or changed behaviour. The golden commit's own
+    # code on this machine tells the two apart.
+    commit = golden_commit()
+    if commit is None:
+        pytest.fail(f"{name}: {_differing(got, committed)} differ from tests/golden/expected/{name}.json "
+                    "and there is no git history to rerun the golden commit's code on this machine")
+    reference = files_at_commit(commit, name, tmp_path)
+    differing = _differing(got, reference)
+    assert not differing, (f"{name}: {differing} differ from what the golden commit {commit[:12]}'s code writes on this "
+                           f"machine (python -m tests.golden.make {name} rewrites tests/golden/expected/ when a change "
+                           "is meant to change results)")
+    if _differing(reference, committed):
+        warnings.warn(f"{name}: this CPU's kernels do not reproduce the committed goldens; compared with commit "
+                      f"{commit[:12]}'s code run here", stacklevel=1)

@@ -3,7 +3,7 @@
 At the paper's sizes (3 x 256 tanh trunks, minibatch 128) a PPO minibatch is mostly
 per-operation overhead: autograd records ~100 nodes for the loss of
 :func:`reedrl.agents.ppo.ppo_loss` and replays them one by one, with a temporary for each. The
-same gradient, derived by hand for :class:`~reedrl.agents.ppo.StackedGaussianActorCritic`
+same gradient, derived by hand for :class:`~reedrl.agents.ppo_policy.StackedGaussianActorCritic`
 with the diagonal Gaussian, takes about 40 kernels (the 8 forward and backward matmuls among
 them) and no graph, and writes every gradient straight into one flat buffer, so the global norm
 clip is two kernels instead of one norm per tensor. ``ppo_loss`` + ``backward`` stays the
@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 import torch
 
 if TYPE_CHECKING:
-    from reedrl.agents.ppo import StackedGaussianActorCritic
+    from reedrl.agents.ppo_policy import StackedGaussianActorCritic
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 

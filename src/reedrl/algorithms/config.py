@@ -66,19 +66,6 @@ class PebbleConfig:
         """Environment step at which the unsupervised phase ends and the first session runs."""
         return self.num_seed_steps + self.num_unsup_steps
 
-    def spendable_feedback(self, steps: int) -> int:
-        """Queries a run of ``steps`` environment steps asks at most: M at each session step
-        ``first_session_step + i K`` below ``steps``, until ``feedback`` is spent."""
-        if self.first_session_step >= steps:
-            return 0
-        sessions = (steps - 1 - self.first_session_step) // self.session_every + 1
-        return min(self.feedback, sessions * self.queries_per_session)
-
-    @property
-    def num_sessions(self) -> int:
-        """Sessions needed to spend the whole budget (the last one may be partial)."""
-        return -(-self.feedback // self.queries_per_session)
-
 
 VECTOR_ENVS = ("auto", "sync", "async", "sharded")
 
@@ -110,7 +97,7 @@ class PrefPPOConfig:
     each stepping a shard of the envs; the same episodes as ``sync``) or ``auto`` (the default:
     ``sharded`` for a DMC or MetaWorld task when the run has 2 or more torch threads and needs no
     simulator states (``pebble.teacher=human``, ``human.record``), else ``sync``; see
-    :func:`reedrl.algorithms.prefppo.resolve_vector_env`). The whole PPO loop on walker at 2
+    :func:`reedrl.experiments.run.resolve_vector_env`). The whole PPO loop on walker at 2
     threads ran at 1.45x Stable-Baselines3's with ``sharded`` (README, PrefPPO speed); a run
     given one thread (a sweep's) keeps to one core with ``sync``."""
     env_workers: int = 2

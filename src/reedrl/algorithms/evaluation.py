@@ -4,32 +4,22 @@ steps, ``eval_episodes`` episodes, ground-truth returns and success flags)."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
 
-from reedrl.experiments.config import RunConfig
+from reedrl.algorithms.loop import Callback, LoopSchedule, LoopState
 from reedrl.utils.rng import derive_seed
 
 
-class EvaluationCounters(Protocol):
-    """The loop state evaluation reads and advances (PEBBLE's and PrefPPO's states have these)."""
-
-    step: int
-    evaluations: int
-    last_eval_return: float
-    last_eval_success: float
-
-
 def evaluate_policy(
-    env: gym.Env, act: Callable[[np.ndarray], np.ndarray], config: RunConfig, evaluation: int
+    env: gym.Env, act: Callable[[np.ndarray], np.ndarray], schedule: LoopSchedule, evaluation: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``config.eval_episodes`` episodes of ``act`` (obs -> action, deterministic) on ``env``,
+    """``schedule.eval_episodes`` episodes of ``act`` (obs -> action, deterministic) on ``env``,
     reset with seeds derived from (run seed, evaluation, episode): returns and success flags."""
     returns, successes = [], []
-    for episode in range(config.eval_episodes):
-        obs, _ = env.reset(seed=derive_seed(config.seed, "eval", evaluation, episode))
+    for episode in range(schedule.eval_episodes):
+        obs, _ = env.reset(seed=derive_seed(schedule.seed, "eval", evaluation, episode))
         total, success, done = 0.0, 0.0, False
         while not done:
             obs, reward, terminated, truncated, info = env.step(act(obs))
@@ -42,19 +32,19 @@ def evaluate_policy(
 
 
 def maybe_evaluate(
-    state: EvaluationCounters,
-    config: RunConfig,
+    state: LoopState,
+    schedule: LoopSchedule,
     evaluate: Callable[[], tuple[np.ndarray, np.ndarray]],
-    emit: Callable[[str, Any, dict[str, Any]], None],
+    emit: Callback,
     final: bool = False,
 ) -> None:
     """Evaluate when the next ``eval_every`` boundary is reached (or, with ``final``, when steps
     were taken since the last one); record it in ``state`` and emit ``eval``."""
-    due = state.step >= (state.evaluations + 1) * config.eval_every
-    if not due and not (final and state.evaluations * config.eval_every < state.step):
+    due = state.step >= (state.evaluations + 1) * schedule.eval_every
+    if not due and not (final and state.evaluations * schedule.eval_every < state.step):
         return
     returns, successes = evaluate()
-    state.evaluations = max(state.evaluations + 1, state.step // config.eval_every)
+    state.evaluations = max(state.evaluations + 1, state.step // schedule.eval_every)
     state.last_eval_return = float(np.mean(returns))
     state.last_eval_success = float(np.mean(successes))
     emit("eval", state, {"returns": returns, "successes": successes})

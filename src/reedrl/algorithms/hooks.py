@@ -2,14 +2,15 @@
 
 Auxiliary tasks (REED), alternative reward trainers (SURF, MRN) and reward bonuses (RUNE)
 plug in here instead of subclassing a loop; both loops run their sessions through the one
-:class:`reedrl.algorithms.session.FeedbackSession`:
+:class:`reedrl.algorithms.session.FeedbackSession`, which the loops reach through their
+:class:`reedrl.algorithms.preference.PreferenceLearner`:
 
 - a :class:`LoopHook` runs code at fixed points of a feedback session;
 - the reward trainer is a component of the session (:class:`RewardTrainer`);
 - the reward the buffer is relabelled with is :meth:`LoopHook.relabel_fn`'s business when a
   hook returns one (first hook wins), else the reward ensemble's mean;
 - an exploration bonus on the learned reward (RUNE, :class:`reedrl.rewards.rune.RuneBonus`)
-  is the loop's ``bonus`` component: it scores each stored transition (reward and bonus),
+  is the preference learner's ``bonus``: it scores each stored transition (reward and bonus),
   rescores the buffer at each relabel, and weights the bonus when a batch is drawn.
 """
 
@@ -23,6 +24,7 @@ import numpy as np
 if TYPE_CHECKING:
     from reedrl.data.preferences import PreferenceDataset
     from reedrl.data.replay import ReplayBuffer, RewardFunction
+    from reedrl.data.unlabelled import UnlabelledPool
     from reedrl.rewards import RewardEnsemble
 
 
@@ -64,7 +66,30 @@ class LoopHook:
 class RewardTrainer(Protocol):
     """Trains the reward model on the labelled preferences; implementations by name in
     :mod:`reedrl.rewards.trainers` (``bt``; ``surf``, whose ``train`` also takes the session's
-    ``unlabelled=`` pool segments; ``mrn``, Bradley-Terry plus the loop's bilevel step)."""
+    ``unlabelled=`` pool segments; ``mrn``, Bradley-Terry plus the loop's bilevel step).
+
+    Three attributes tell the feedback session what data the trainer wants, so that it needs
+    no knowledge of any trainer's class: ``window``, ``pool`` and ``unlabelled_per_query``.
+    """
+
+    @property
+    def window(self) -> int:
+        """Steps stored on each side of a query's labelled ``l`` steps: the stored segments have
+        ``l + 2 window`` steps and the teacher labels their centre (SURF's w); 0 for a trainer
+        that learns from the labelled steps only."""
+        ...
+
+    @property
+    def pool(self) -> UnlabelledPool | None:
+        """Unlabelled pairs the session adds to after each session's labelled ones, whose
+        segments ``train`` then receives as ``unlabelled=`` (SURF); None: it wants none."""
+        ...
+
+    @property
+    def unlabelled_per_query(self) -> int:
+        """Pairs the session adds to ``pool`` per query it asks (SURF's ``inv_label_ratio``);
+        0 without a pool."""
+        ...
 
     def train(
         self,
@@ -79,3 +104,18 @@ class RewardTrainer(Protocol):
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
+
+
+class RewardBonus(Protocol):
+    """An exploration bonus on the learned reward (``bonus``; RUNE's
+    :class:`reedrl.rewards.rune.RuneBonus`): agents train on ``r_hat + weight(step) * bonus``.
+    An optional ``metric_prefix`` names its relabel metrics (``PREFIX/beta``, ``PREFIX/bonus_mean``)."""
+
+    def score(self, reward_model: RewardEnsemble, obs: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(r_hat (N,), bonus (N,))`` float32 of ``N`` (s, a) rows, obs as the model observes them."""
+        ...
+
+    def weight(self, step: int) -> float:
+        """The bonus's weight at environment step ``step``."""
+        ...
+

@@ -17,8 +17,10 @@ trains on the environment's reward. ``algo=prefppo``:
    rollout is collected, before its GAE, every K steps (rounded up to whole rollouts) while
    feedback remains, and ``prefppo.relabel_rollout`` rescores that rollout with the new r_hat.
 
-Sessions are :class:`reedrl.algorithms.session.FeedbackSession`, the component PEBBLE calls:
-REED, RUNE and the reward probe plug in there. Their segments, reference returns and REED's
+Sessions, r_hat and RUNE's bonus are those of
+:class:`reedrl.algorithms.preference.PreferenceLearner`, the component PEBBLE calls (None for
+``ppo``): REED, RUNE and the reward probe plug in there. The loop reads what it needs of the run
+in a :class:`PPOSchedule`, never the run config. Their segments, reference returns and REED's
 (s_t, a_t, s_{t+k}) come from a transition store (a :class:`ReplayBuffer` of ``capacity``
 rows, every step of every env, the unsupervised phase included), fed whole episodes by
 :class:`reedrl.data.episode_staging.EpisodeStaging`.
@@ -32,63 +34,55 @@ same seeds and continues exactly as the uninterrupted run.
 from __future__ import annotations
 
 import contextlib
-import functools
-import math
-import multiprocessing
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from reedrl.agents import PPOAgent, StateEntropyReward
+from reedrl.agents import PPOAgent
 from reedrl.agents.ppo import PPORollout
 from reedrl.algorithms.evaluation import evaluate_policy, maybe_evaluate
-from reedrl.algorithms.hooks import LoopHook, RewardTrainer
-from reedrl.algorithms.session import FeedbackSession, session_for
+from reedrl.algorithms.loop import Callback, LoopSchedule, LoopState
+from reedrl.algorithms.preference import PreferenceLearner
 from reedrl.data.episode_staging import EpisodeStaging
-from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
-from reedrl.envs import make_env
-from reedrl.envs.sharded import ShardedVectorEnv
-from reedrl.experiments.config import RunConfig
-from reedrl.human.config import HUMAN_TEACHER
-from reedrl.queries.base import QuerySampler
-from reedrl.rewards import RewardEnsemble
-from reedrl.rewards.rune import RuneBonus
-from reedrl.teachers.base import Teacher
 from reedrl.utils.clock import LoopClock
 from reedrl.utils.rng import derive_seed
 from reedrl.utils.running_stats import RunningMeanStd
 from reedrl.utils.threads import torch_threads
 
 
-@dataclass
-class PrefPPOState:
-    """Counters of the PPO loop; saved in every checkpoint."""
+@dataclass(frozen=True)
+class PPOSchedule(LoopSchedule):
+    """What the PPO loop reads of the run besides its components (the sessions' own schedule is
+    the preference learner's; the clip schedule is the agent's, ``PPOConfig.clip_at``)."""
 
-    step: int = 0
-    episode: int = 0
+    num_envs: int
+    """Environments stepped together (``prefppo.num_envs``)."""
+    rollout_steps: int
+    """Steps per env of a rollout (``ppo.n_steps``)."""
+    epochs: int
+    """Passes over a rollout per update (``ppo.n_epochs``)."""
+    unsupervised_epochs: int
+    """Passes per update in the unsupervised phase (``ppo.unsuper_n_epochs``)."""
+    relabel_rollout: bool
+    """Rescore a rollout with the newest r_hat when a session ran after it was collected
+    (``prefppo.relabel_rollout``)."""
+
+
+@dataclass
+class PrefPPOState(LoopState):
+    """Counters of the PPO loop: :class:`LoopState`'s and the PPO loop's own; saved in every
+    checkpoint."""
+
     env_episodes: list[int] = field(default_factory=list)
     """Episodes started per env (the reset seed of the next one derives from it)."""
     updates: int = 0
-    sessions: int = 0
     last_session_step: int = 0
-    feedback_used: int = 0
-    feedback_labelled: int = 0
-    evaluations: int = 0
-    last_checkpoint_step: int = 0
-    reward_accuracy: float = math.nan
-    last_eval_return: float = math.nan
-    last_eval_success: float = math.nan
-    wall_time: float = 0.0
-    """Seconds of wall clock in the loop, resumes included (``reedrl.utils.clock.LoopClock``)."""
-    cpu_time: float = 0.0
-    """Process CPU seconds in the loop, resumes included; NaN when resumed from a checkpoint
-    that did not record it."""
+    """Step of the last session (a record: when the next is due is the learner's schedule)."""
 
 
 class ObservationNormalizer:
@@ -145,9 +139,9 @@ class PhaseStates:
 
 @dataclass
 class PrefPPOComponents:
-    """Everything the PPO loop composes. Preference parts are None for ``algo=ppo``."""
+    """Everything the PPO loop composes. ``learner`` is None for ``algo=ppo``."""
 
-    config: RunConfig
+    schedule: PPOSchedule
     envs: gym.vector.VectorEnv
     eval_env: gym.Env
     agent: PPOAgent
@@ -156,108 +150,62 @@ class PrefPPOComponents:
     device: torch.device
     rngs: dict[str, np.random.Generator]
     obs_normalizer: ObservationNormalizer
-    entropy: StateEntropyReward | None = None
-    reward_model: RewardEnsemble | None = None
-    reward_trainer: RewardTrainer | None = None
-    teacher: Teacher | None = None
-    sampler: QuerySampler | None = None
-    preferences: PreferenceDataset | None = None
-    hooks: list[LoopHook] = field(default_factory=list)
-    bonus: RuneBonus | None = None
+    learner: PreferenceLearner | None = None
+    """The learned reward and its feedback sessions (``algo=prefppo``)."""
     phase_states: PhaseStates | None = None
     """Raw states of the unsupervised phase so far (the k-NN reference set); None after it."""
     capture_states: Callable[[gym.vector.VectorEnv], np.ndarray] | None = None
     """Reads each env's simulator state ``(num_envs, P)``, stored with each transition, when
     queries are shown to a person as clips (``pebble.teacher=human``); None otherwise."""
 
-    @property
-    def learns_reward(self) -> bool:
-        return self.config.algo == "prefppo"
-
-
-def resolve_vector_env(config: RunConfig) -> str:
-    """``prefppo.vector_env`` with ``auto`` resolved: ``sharded`` for a simulator task (DMC,
-    MetaWorld) when the run has 2+ torch threads (``threads``, or torch's default when unset),
-    needs no simulator states from the envs (a human teacher's clips or ``human.record`` read
-    them in this process) and the platform has a forkserver (not Windows); else ``sync``. A toy
-    task's envs are too cheap to pay for a process hop per step; a one-thread run (a sweep's)
-    keeps to its core."""
-    choice = config.prefppo.vector_env
-    if choice != "auto":
-        return choice
-    threads = config.threads if config.threads is not None else torch.get_num_threads()
-    simulator = config.task.startswith(("dmc/", "metaworld/"))
-    needs_states = config.pebble.teacher == HUMAN_TEACHER or config.human.record
-    # The workers start from a forkserver, which Windows lacks.
-    forkserver = "forkserver" in multiprocessing.get_all_start_methods()
-    sharded = simulator and threads >= 2 and not needs_states and forkserver
-    return "sharded" if sharded else "sync"
-
-
-def make_vector_env(config: RunConfig) -> gym.vector.VectorEnv:
-    """``prefppo.num_envs`` copies of the task (one construction seed: a MetaWorld goal is the
-    run's, as for SAC), sync, async or sharded (:func:`resolve_vector_env`), with autoreset
-    disabled (the loop resets, seeded)."""
-    env_seed = derive_seed(config.seed, "env")
-    build = functools.partial(make_env, config.task, seed=env_seed, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
-    fns = [build] * config.prefppo.num_envs
-    kind = resolve_vector_env(config)
-    if kind == "sharded":
-        return ShardedVectorEnv(fns, num_workers=config.prefppo.env_workers)
-    cls = gym.vector.SyncVectorEnv if kind == "sync" else gym.vector.AsyncVectorEnv
-    return cls(fns, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-
-
-Callback = Callable[[str, Any, dict[str, Any]], None]
-
 
 class PrefPPOLoop:
     """Runs the PPO loop over :class:`PrefPPOComponents`; the state is in :attr:`state`."""
 
     def __init__(self, parts: PrefPPOComponents, state: PrefPPOState, callback: Callback) -> None:
-        self.parts, self.state, self.emit, self.config = parts, state, callback, parts.config
-        n = self.config.prefppo.num_envs
+        self.parts, self.state, self.emit, self.schedule = parts, state, callback, parts.schedule
+        n = self.schedule.num_envs
         if not state.env_episodes:
             state.env_episodes = [0] * n
         self.staging = EpisodeStaging(parts.buffer, n)
-        self.session: FeedbackSession | None = session_for(parts)
         self._returns = np.zeros(n)
         self._successes = np.zeros(n)
 
     # ================================================================== the loop
     def run(self) -> PrefPPOState:
-        p, s, cfg = self.parts, self.state, self.config
-        n, horizon = cfg.prefppo.num_envs, cfg.ppo.n_steps
+        p, s, schedule, learner = self.parts, self.state, self.schedule, self.parts.learner
+        n, horizon = schedule.num_envs, schedule.rollout_steps
         clock = LoopClock(s.wall_time, s.cpu_time)
         # Every env at an episode start: a clean boundary (a resumed run restarts the episodes
         # its checkpoint was taken at the start of).
         obs = self._reset(np.ones(n, dtype=bool), restart=s.step > 0)
         clean = True
-        while s.step < cfg.steps:
+        while s.step < schedule.steps:
             s.wall_time, s.cpu_time = clock.read()
             self._maybe_evaluate()
-            if clean and s.step - s.last_checkpoint_step >= cfg.checkpoint_every:
+            if clean and s.step - s.last_checkpoint_step >= schedule.checkpoint_every:
                 s.last_checkpoint_step = s.step
                 self.emit("checkpoint", s, {})
-            unsupervised = p.learns_reward and s.sessions == 0
+            unsupervised = learner is not None and s.sessions == 0
             rollout, obs, clean = self._collect(obs, horizon, unsupervised)
-            if p.learns_reward and not unsupervised and self.session is not None and self._session_due():
-                self._feedback_session(first=False)
-                if cfg.prefppo.relabel_rollout:
+            if learner is not None and not unsupervised and learner.session_due(s):
+                self._feedback_session()
+                if schedule.relabel_rollout:
                     rollout["rewards"] = self._score(rollout["raw_obs"], rollout["actions"])
             advantages, returns = p.agent.compute_gae(
                 rollout["rewards"], rollout["values"], rollout["next_values"], rollout["terminated"], rollout["truncated"]
             )
-            progress_remaining = max(0.0, 1.0 - s.step / cfg.steps)
+            progress_remaining = max(0.0, 1.0 - s.step / schedule.steps)
             metrics = p.agent.update(
                 PPORollout(rollout["obs"], rollout["raw_actions"], rollout["log_probs"], advantages, returns, rollout["values"]),
-                epochs=cfg.ppo.unsuper_n_epochs if unsupervised else cfg.ppo.n_epochs,
-                clip=cfg.ppo.clip_at(progress_remaining),
+                epochs=schedule.unsupervised_epochs if unsupervised else schedule.epochs,
+                clip=p.agent.config.clip_at(progress_remaining),
             )
             s.updates += 1
             self.emit("update", s, metrics)
-            if unsupervised and s.step >= cfg.prefppo.unsup_steps:
-                self._feedback_session(first=True)
+            # The first session: after the update of the rollout that ends the unsupervised phase.
+            if unsupervised and learner is not None and learner.session_due(s):
+                self._feedback_session()
                 p.agent.reset_value_head()  # B-Pref policy.reset_value(): the final value layer only
                 p.phase_states = None  # the k-NN reference set is needed no more
         s.wall_time, s.cpu_time = clock.read()
@@ -269,9 +217,9 @@ class PrefPPOLoop:
         """Start the next episode of the envs in ``mask``, each with its derived seed; returns
         every env's obs. ``restart``: start the current episodes again instead (a resume at a
         clean boundary, where every env had just been reset)."""
-        s, cfg = self.state, self.config
+        s = self.state
         offset = 1 if restart else 0
-        seeds = [derive_seed(cfg.seed, "train-episode", i, s.env_episodes[i] - offset) for i in range(len(mask))]
+        seeds = [derive_seed(self.schedule.seed, "train-episode", i, s.env_episodes[i] - offset) for i in range(len(mask))]
         fresh, _ = self.parts.envs.reset(seed=seeds, options={"reset_mask": mask})
         if not restart:
             for i in np.flatnonzero(mask):
@@ -316,7 +264,7 @@ class PrefPPOLoop:
     def _collect_steps(self, out: dict[str, np.ndarray], obs: np.ndarray, horizon: int, unsupervised: bool) -> tuple[np.ndarray, bool]:
         """Fill ``out``'s rows by stepping the envs ``horizon`` times from ``obs``; returns the obs
         after the last step and whether every env is at an episode start."""
-        p, s = self.parts, self.state
+        p, s, learner = self.parts, self.state, self.parts.learner
         n = obs.shape[0]
         clean = False
         for t in range(horizon):
@@ -329,7 +277,7 @@ class PrefPPOLoop:
             terminated, truncated = np.asarray(terminated, bool), np.asarray(truncated, bool)
             if unsupervised:
                 rewards = self._entropy_reward(obs)
-            elif p.learns_reward:
+            elif learner is not None:
                 rewards = self._score(obs, step.actions)
             else:
                 rewards = np.asarray(true_rewards, np.float32)
@@ -359,39 +307,30 @@ class PrefPPOLoop:
     def _entropy_reward(self, obs: np.ndarray) -> np.ndarray:
         """k-NN state entropy of each raw s_t among the phase's raw states, s_t added first."""
         p = self.parts
-        assert p.entropy is not None and p.phase_states is not None
+        assert p.learner is not None and p.phase_states is not None
         p.phase_states.add(obs)
         states = torch.from_numpy(p.phase_states.view())
-        return p.entropy(torch.from_numpy(obs), states).squeeze(1).numpy().astype(np.float32)
+        return p.learner.entropy(torch.from_numpy(obs), states).squeeze(1).numpy().astype(np.float32)
 
     def _score(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """r_hat (+ RUNE's weighted std) of raw (s, a) rows, any leading shape."""
-        p = self.parts
-        assert p.reward_model is not None
+        learner = self.parts.learner
+        assert learner is not None
         flat_obs, flat_act = obs.reshape(-1, obs.shape[-1]), actions.reshape(-1, actions.shape[-1])
-        if p.bonus is not None:
-            rewards, bonuses = p.bonus.score(p.reward_model, flat_obs, flat_act)
-            rewards = rewards + np.float32(p.bonus.weight(self.state.step)) * bonuses
-        else:
-            rewards = p.reward_model.predict(flat_obs, flat_act)
-        return np.asarray(rewards, np.float32).reshape(obs.shape[:-1])
+        return learner.training_reward(flat_obs, flat_act, self.state.step).reshape(obs.shape[:-1])
 
-    def _session_due(self) -> bool:
-        s, pebble = self.state, self.config.pebble
-        return s.feedback_used < pebble.feedback and s.step - s.last_session_step >= pebble.session_every
-
-    def _feedback_session(self, first: bool) -> None:
-        s = self.state
-        assert self.session is not None
+    def _feedback_session(self) -> None:
+        s, learner = self.state, self.parts.learner
+        assert learner is not None
         started = time.perf_counter()
-        metrics = self.session.run(s, self.parts.buffer, first)
+        metrics = learner.run_session(s, self.parts.buffer)
         s.sessions += 1
         s.last_session_step = s.step
         metrics["time/session_s"] = time.perf_counter() - started
         self.emit("session", s, metrics)
 
     def _maybe_evaluate(self, final: bool = False) -> None:
-        maybe_evaluate(self.state, self.config, self.evaluate, self.emit, final)
+        maybe_evaluate(self.state, self.schedule, self.evaluate, self.emit, final)
 
     def evaluate(self) -> tuple[np.ndarray, np.ndarray]:
         """``eval_episodes`` deterministic episodes (frozen observation statistics)."""
@@ -400,4 +339,4 @@ class PrefPPOLoop:
         def act(obs: np.ndarray) -> np.ndarray:
             return p.agent.act(p.obs_normalizer(np.asarray(obs, np.float32)[None]), deterministic=True).actions[0]
 
-        return evaluate_policy(p.eval_env, act, self.config, self.state.evaluations)
+        return evaluate_policy(p.eval_env, act, self.schedule, self.state.evaluations)

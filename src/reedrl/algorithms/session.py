@@ -10,15 +10,19 @@ A session (SPEC.md, "Query selection"; paper Alg. 1):
    appended to the durable preference log;
 5. the reward model is trained on every labelled pair, then the hooks' ``after_reward_update``.
 
-With SURF (``reward_trainer=surf``) the stored segments have ``l + 2w`` steps and the teacher
-labels their centre ``l`` (:func:`reedrl.rewards.surf.label_stored_pairs`), and after the
-labelled pairs ``M * inv_label_ratio`` uniform pairs join the trainer's unlabelled pool, whose
-segments the trainer receives (BASELINES.md section 1, "Session").
+What the session stores and hands the trainer is the trainer's say (its ``window``, ``pool``
+and ``unlabelled_per_query``, :class:`reedrl.algorithms.hooks.RewardTrainer`). With SURF
+(``reward_trainer=surf``) the stored segments have ``l + 2w`` steps and the teacher labels their
+centre ``l`` (:func:`reedrl.rewards.surf.label_stored_pairs`), and after the labelled pairs
+``M * inv_label_ratio`` uniform pairs join the trainer's unlabelled pool, whose segments the
+trainer receives (BASELINES.md section 1, "Session"). How the teacher is asked is the teacher's
+say (its ``asks_person``, :class:`reedrl.teachers.base.Teacher`).
 
-What a loop does with the new reward (PEBBLE relabels its replay buffer, PrefPPO scores its
-next rollouts) is the loop's business: :meth:`FeedbackSession.relabel_fn` gives the reward
-function a hook asks for, if any. REED, RUNE, SURF and MRN plug in here and in the loops'
-small hook points, never in a copy of this logic.
+The loops reach the session through :class:`reedrl.algorithms.preference.PreferenceLearner`,
+which also says when one is due and what a loop does with the new reward (PEBBLE relabels its
+replay buffer, PrefPPO scores its next rollouts); :meth:`FeedbackSession.relabel_fn` gives the
+reward function a hook asks for, if any. REED, RUNE, SURF and MRN plug in here and in the
+loops' small hook points, never in a copy of this logic.
 """
 
 from __future__ import annotations
@@ -26,26 +30,21 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Protocol
+from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
-from reedrl.algorithms.config import PebbleConfig
 from reedrl.algorithms.hooks import LoopHook, RewardTrainer, SessionContext
+from reedrl.algorithms.loop import LoopState
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer, RewardFunction
 from reedrl.data.segments import SegmentPairs, Segments
-from reedrl.data.unlabelled import UnlabelledPool
 from reedrl.queries import make_sampler
 from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
 from reedrl.rewards.surf import label_stored_pairs
-from reedrl.rewards.trainers import SURFRewardTrainer
 from reedrl.teachers.base import QueryContext, QueryTeacher, Teacher
-
-if TYPE_CHECKING:
-    from reedrl.experiments.config import RunConfig
-
 
 UNINFORMATIVE_SHARE = 0.9
 """A session whose labels are at least this share "equal" or skipped teaches the reward little."""
@@ -66,63 +65,45 @@ def uninformative_labels(labels: np.ndarray, session: int) -> str | None:
     )
 
 
-class FeedbackCounters(Protocol):
-    """The loop state a session reads and advances (PEBBLE's and PrefPPO's states have these)."""
+@dataclass(frozen=True)
+class FeedbackSchedule:
+    """When feedback sessions run and what each asks (``pebble.*``, resolved for the loop by
+    ``reedrl.experiments.run``)."""
 
-    step: int
-    sessions: int
-    feedback_used: int
-    feedback_labelled: int
-    reward_accuracy: float
-
-
-class PreferenceComponents(Protocol):
-    """What a loop's components hold for its sessions (PEBBLE's and PrefPPO's components)."""
-
-    config: RunConfig
-    reward_model: RewardEnsemble | None
-    reward_trainer: RewardTrainer | None
-    teacher: Teacher | None
-    sampler: QuerySampler | None
-    preferences: PreferenceDataset | None
-    hooks: list[LoopHook]
-    rngs: dict[str, np.random.Generator]
-
-    @property
-    def learns_reward(self) -> bool: ...
-
-
-def session_for(parts: PreferenceComponents) -> FeedbackSession | None:
-    """The feedback session over a loop's components; None when the loop learns no reward."""
-    if not parts.learns_reward:
-        return None
-    assert parts.reward_model is not None and parts.reward_trainer is not None and parts.teacher is not None
-    assert parts.sampler is not None and parts.preferences is not None
-    trainer = parts.reward_trainer
-    surf = isinstance(trainer, SURFRewardTrainer)
-    return FeedbackSession(
-        parts.config.pebble, parts.reward_model, trainer, parts.teacher, parts.sampler,
-        parts.preferences, parts.hooks, parts.rngs, parts.config.reward.batch_size,
-        window=trainer.window if surf else 0,
-        unlabelled=trainer.pool if surf else None,
-        unlabelled_per_query=parts.config.surf.inv_label_ratio if surf else 0,
-    )
+    feedback: int
+    """Total query budget (skipped queries count against it)."""
+    queries_per_session: int
+    """M, queries per session (the last one may ask fewer: what is left of the budget)."""
+    first_session_step: int
+    """Step of the first session: PEBBLE's ``num_seed_steps + num_unsup_steps``; PrefPPO's the
+    end of the first rollout that reaches ``prefppo.unsup_steps``."""
+    session_every: int
+    """Steps between sessions: PEBBLE's K; PrefPPO's K rounded up to whole rollouts (the
+    boundaries it can hold a session at)."""
+    segment_length: int
+    """l, the steps of a query segment the teacher judges."""
+    recent_episodes: int
+    """Segments are drawn from this many most recent complete episodes."""
+    reference_episodes: int
+    """The teacher's adaptive thresholds follow the mean return of this many last episodes."""
+    reward_batch_size: int | None
+    """Pairs per reward-trainer step (``reward.batch_size``); None: M."""
 
 
 class FeedbackSession:
     """Selects, labels and learns from one session's queries; see the module docstring.
 
-    ``schedule``: the feedback settings (budget, M, segment length, sampler candidates, recent
-    episodes); ``rngs``: the loop's named generators (``segments``, ``sampler``, ``hooks``, and
+    ``schedule``: what each session asks (budget, M, segment length, recent episodes);
+    ``rngs``: the loop's named generators (``segments``, ``sampler``, ``hooks``, and
     ``unlabelled`` with a pool), so a session draws exactly what it drew when it was a method of
-    the PEBBLE loop. ``window``: steps stored on each side of the labelled ``l`` (SURF's w; 0
-    otherwise); ``unlabelled``: a pool that gets ``unlabelled_per_query`` uniform pairs per
-    query of every session and whose segments the trainer gets as ``unlabelled=`` (SURF).
+    the PEBBLE loop. The trainer's ``window`` (steps stored on each side of the labelled ``l``)
+    sets the stored segments' length; its ``pool``, when it has one, gets ``unlabelled_per_query``
+    uniform pairs per query of every session, and the trainer its segments as ``unlabelled=``.
     """
 
     def __init__(
         self,
-        schedule: PebbleConfig,
+        schedule: FeedbackSchedule,
         reward_model: RewardEnsemble,
         reward_trainer: RewardTrainer,
         teacher: Teacher,
@@ -130,32 +111,19 @@ class FeedbackSession:
         preferences: PreferenceDataset,
         hooks: Sequence[LoopHook],
         rngs: dict[str, np.random.Generator],
-        reward_batch_size: int | None,
-        window: int = 0,
-        unlabelled: UnlabelledPool | None = None,
-        unlabelled_per_query: int = 0,
     ) -> None:
         self.schedule, self.reward_model, self.reward_trainer = schedule, reward_model, reward_trainer
         self.teacher, self.sampler, self.preferences = teacher, sampler, preferences
-        self.hooks, self.rngs, self.reward_batch_size = list(hooks), rngs, reward_batch_size
-        self.window, self.unlabelled, self.unlabelled_per_query = window, unlabelled, unlabelled_per_query
-        self.stored_length = schedule.segment_length + 2 * window
+        self.hooks, self.rngs = list(hooks), rngs
+        self.window = reward_trainer.window
+        self.unlabelled, self.unlabelled_per_query = reward_trainer.pool, reward_trainer.unlabelled_per_query
+        self.stored_length = schedule.segment_length + 2 * self.window
         self._uniform = make_sampler("uniform")
 
-    def due(self, state: FeedbackCounters, step: int) -> bool:
-        """A session after the first one is due at ``step`` (``first_session_step + i K``) while
-        feedback remains."""
-        schedule = self.schedule
-        return (
-            step > schedule.first_session_step
-            and state.feedback_used < schedule.feedback
-            and (step - schedule.first_session_step) % schedule.session_every == 0
-        )
-
-    def context(self, state: FeedbackCounters, buffer: ReplayBuffer) -> SessionContext:
+    def context(self, state: LoopState, buffer: ReplayBuffer) -> SessionContext:
         return SessionContext(state.step, state.sessions, buffer, self.reward_model, self.preferences, self.rngs["hooks"])
 
-    def run(self, state: FeedbackCounters, buffer: ReplayBuffer, first: bool) -> dict[str, float]:
+    def run(self, state: LoopState, buffer: ReplayBuffer, first: bool) -> dict[str, float]:
         """Steps 1-5 of the module docstring on ``buffer`` (segments, reference returns, the
         hooks' data); advances ``state``'s feedback counters (not ``sessions``: the loop counts a
         session once it has used the new reward). Returns the metrics, timings included."""
@@ -188,7 +156,7 @@ class FeedbackSession:
             extra["unlabelled"] = self.unlabelled.segments(buffer, frames=self.reward_model.observes_frames)
         if self.preferences.num_labelled > 0:
             arrays = self.preferences.training_arrays(frames=self.reward_model.observes_frames)
-            metrics.update(self.reward_trainer.train(*arrays, batch_size=self.reward_batch_size or num_queries, **extra))
+            metrics.update(self.reward_trainer.train(*arrays, batch_size=schedule.reward_batch_size or num_queries, **extra))
             state.reward_accuracy = float(metrics.get("reward/accuracy", math.nan))
         for hook in self.hooks:
             metrics.update(hook.after_reward_update(self.context(state, buffer)))
@@ -206,7 +174,7 @@ class FeedbackSession:
         )
         return metrics
 
-    def relabel_fn(self, state: FeedbackCounters, buffer: ReplayBuffer) -> RewardFunction | None:
+    def relabel_fn(self, state: LoopState, buffer: ReplayBuffer) -> RewardFunction | None:
         """The reward function the first hook that has one asks stored data to be relabelled
         with (None: the reward ensemble's mean)."""
         context = self.context(state, buffer)
@@ -230,17 +198,19 @@ class FeedbackSession:
 
         return SegmentPairs(segments(obs_1, act_1), segments(obs_2, act_2))
 
-    def _label(self, state: FeedbackCounters, queries: SegmentPairs, buffer: ReplayBuffer) -> np.ndarray:
+    def _label(self, state: LoopState, queries: SegmentPairs, buffer: ReplayBuffer) -> np.ndarray:
         """Labels for ``queries``: stored ones (from before a crash) first, the teacher for the rest.
 
         A synthetic teacher is asked for the whole session even when some labels are stored, so
         its random stream advances as in the uninterrupted run; a costly (human) teacher is only
-        asked for the missing ones. A :class:`QueryTeacher` (a person, ``reedrl.human``) keeps
-        each answer durable itself and returns the answered pairs the log lacks.
+        asked for the missing ones. A teacher that asks a person (``asks_person``: a
+        :class:`QueryTeacher`, ``reedrl.human``) is handed the queries; it keeps each answer
+        durable itself and returns the answered pairs the log lacks.
         """
         teacher, preferences = self.teacher, self.preferences
-        if isinstance(teacher, QueryTeacher):
-            pairs, labels = teacher.label_queries(queries, QueryContext(state.sessions, state.step, buffer, preferences, self.window))
+        if teacher.asks_person:
+            context = QueryContext(state.sessions, state.step, buffer, preferences, self.window)
+            pairs, labels = cast(QueryTeacher, teacher).label_queries(queries, context)
             preferences.append(pairs, labels, step=state.step, session=state.sessions, teacher=teacher.name)
             return labels
         stored = preferences.session_labels(state.sessions)

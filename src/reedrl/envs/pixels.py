@@ -1,4 +1,5 @@
-"""Image observations for the reward model: 50x50 renders, RGB for DMC, grayscale for Meta-World.
+"""Image observations for the reward model: 50x50 renders, RGB for DMC, grayscale for Meta-World
+(RGB for the MuJoCo envs of other suites, :mod:`reedrl.envs.mujoco_view`).
 
 SPEC.md ("Image observations"): the REED image experiments feed the *reward model* 50x50
 frames, RGB for DMC and grayscale for Meta-World; the policy keeps acting on state. Frames are
@@ -32,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from reedrl.envs import dmc, metaworld_tasks
+from reedrl.envs import dmc, metaworld_tasks, toy
+from reedrl.envs.mujoco_view import render_rgb, require_mujoco_env
 from reedrl.envs.registry import canonical_task_name
 from reedrl.errors import ConfigError
 
@@ -84,19 +86,22 @@ def frame_shape(task_name: str, size: int = IMAGE_SIZE) -> tuple[int, int, int]:
     """
     _check_size(size)
     suite = canonical_task_name(task_name).partition("/")[0]
-    if suite not in _CHANNELS:
+    if suite == toy.SUITE:
         raise ConfigError(
             f"task {task_name!r}: suite {suite!r} has no image observations "
-            f"(supported suites: {', '.join(sorted(_CHANNELS))})"
+            f"(DMC, Meta-World and MuJoCo envs of other suites have: {', '.join(sorted(_CHANNELS))}, gym/...)"
         )
-    return (_CHANNELS[suite], size, size)
+    # Any other suite renders RGB when its env is a MuJoCo env (reedrl.envs.mujoco_view; the
+    # run's checks build the env and say so when it is not).
+    return (_CHANNELS.get(suite, 3), size, size)
 
 
 def render_frame(env: Any, size: int = IMAGE_SIZE, *, shadows: bool = True) -> np.ndarray:
     """Render the env's current state as a uint8 frame ``(C, size, size)``, channels first.
 
     ``env`` is one returned by ``reedrl.envs.make_env``: C = 3 (RGB) for DMC, C = 1 (luma)
-    for Meta-World. Rendering does not change the simulation state. ``shadows=False`` turns
+    for Meta-World, C = 3 for a MuJoCo env of another suite (``gym/Hopper-v5``, its own camera,
+    :mod:`reedrl.envs.mujoco_view`). Rendering does not change the simulation state. ``shadows=False`` turns
     off Meta-World's shadows and reflections (mujoco's defaults, on): ~4x faster on a
     software renderer (104 -> 25 ms a frame measured), at the cost of those cues.
     DMC ignores it.
@@ -109,10 +114,10 @@ def render_frame(env: Any, size: int = IMAGE_SIZE, *, shadows: bool = True) -> n
     if suite == metaworld_tasks.SUITE:
         rgb = _metaworld_rgb(env.unwrapped, size, shadows)
         return to_grayscale(rgb[::-1, ::-1])[None]  # 180-degree turn: the camera is upside down
-    raise ConfigError(
-        f"render_frame: env suite {suite!r} has no image observations "
-        f"(supported suites: {', '.join(sorted(_CHANNELS))})"
-    )
+    if suite == toy.SUITE:
+        raise ConfigError(f"render_frame: env suite {suite!r} has no image observations")
+    require_mujoco_env(env, getattr(env, "task_name", str(suite)), "reward.obs=pixels")
+    return np.ascontiguousarray(render_rgb(env, size).transpose(2, 0, 1))
 
 
 def to_grayscale(rgb: np.ndarray) -> np.ndarray:

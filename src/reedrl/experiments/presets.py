@@ -393,6 +393,12 @@ def _sessions(config: RunConfig) -> int:
     return 0 if first >= config.steps else (config.steps - 1 - first) // every + 1
 
 
+def spendable_feedback(config: RunConfig) -> int:
+    """Queries a run of ``config`` asks at most: M at each session its loop holds below
+    ``steps`` (:func:`feedback_schedule`), until ``pebble.feedback`` is spent."""
+    return min(config.pebble.feedback, _sessions(config) * config.pebble.queries_per_session)
+
+
 def _demo_queries_per_session(config: RunConfig) -> RunConfig:
     """``--profile demo --feedback N``: the demo's schedule is not the paper's, so M is what
     spends N over its sessions (a note says so), not the paper's table entry for N."""
@@ -416,7 +422,7 @@ def _spendable_budget(config: RunConfig, suite: str, user: set[str]) -> RunConfi
     pebble = config.pebble
     first, every = feedback_schedule(config)
     sessions = _sessions(config)
-    spendable = min(pebble.feedback, sessions * pebble.queries_per_session)
+    spendable = spendable_feedback(config)
     if spendable >= pebble.feedback:
         return config
     fits = f"{config.steps} steps with the first session at {first} and one every {every} " \

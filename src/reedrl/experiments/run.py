@@ -1,40 +1,52 @@
-"""Build a run from its config, train it, checkpoint it, resume it."""
+"""Build a run from its config, train it, checkpoint it, resume it.
+
+This is the only place that reads the run config to build a loop: the loops receive their
+parts, a schedule (:class:`~reedrl.algorithms.pebble.PebbleSchedule`,
+:class:`~reedrl.algorithms.prefppo.PPOSchedule`) and, when they learn their reward, one
+:class:`~reedrl.algorithms.preference.PreferenceLearner` built by :func:`build_preference_learner`
+(the human teacher included).
+"""
 
 from __future__ import annotations
 
 import copy
 import functools
 import math
+import multiprocessing
 import shutil
 import time
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
+from reedrl import registry
 from reedrl.agents import PPOAgent, SACAgent, StateEntropyReward
 from reedrl.agents.state_entropy import StateEntropyConfig
-from reedrl.algorithms.hooks import LoopHook, RewardTrainer
+from reedrl.algorithms.hooks import LoopHook
+from reedrl.algorithms.loop import LoopState
 from reedrl.algorithms.mrn import BilevelUpdate
-from reedrl.algorithms.pebble import LoopComponents, LoopState, PebbleLoop
+from reedrl.algorithms.pebble import PebbleComponents, PebbleLoop, PebbleSchedule
+from reedrl.algorithms.preference import PreferenceLearner
 from reedrl.algorithms.prefppo import (
     ObservationNormalizer,
     PhaseStates,
+    PPOSchedule,
     PrefPPOComponents,
     PrefPPOLoop,
     PrefPPOState,
-    make_vector_env,
-    resolve_vector_env,
 )
 from reedrl.algorithms.probe import PROBE_FILE, RewardProbe
-from reedrl.algorithms.session import uninformative_labels
+from reedrl.algorithms.session import FeedbackSchedule, uninformative_labels
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
 from reedrl.envs import pixels as pixel_envs
+from reedrl.envs.mujoco_view import require_mujoco_env
+from reedrl.envs.sharded import ShardedVectorEnv
 from reedrl.errors import ConfigError, RunDirectoryError, RunWarning, UnknownNameError
 from reedrl.experiments.config import RunConfig
 from reedrl.experiments.logger import RunLogger
@@ -48,11 +60,8 @@ from reedrl.experiments.reward_reuse import (
 from reedrl.experiments.rundir import RunDirectory
 from reedrl.human.config import HUMAN_TEACHER
 from reedrl.queries import make_sampler
-from reedrl.queries.base import QuerySampler
 from reedrl.rewards import RewardEnsemble
-from reedrl.rewards.rune import RuneBonus
 from reedrl.rewards.trainers import make_reward_trainer
-from reedrl.teachers import TEACHER_PRESETS, make_teacher
 from reedrl.teachers.base import Teacher
 from reedrl.utils.device import resolve_device
 from reedrl.utils.rng import derive_seed, numpy_generator, torch_generator
@@ -61,11 +70,69 @@ RNG_STREAMS = ("actions", "replay", "segments", "sampler", "hooks", "probe", "un
 UPDATE_LOG_EVERY = 1000
 
 
-def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> LoopComponents:
-    """Instantiate every component of the run; seeding happens here and only here."""
+# ---------------------------------------------------------------------- schedules
+def _loop_schedule(config: RunConfig) -> dict[str, int]:
+    """The fields of :class:`~reedrl.algorithms.loop.LoopSchedule`, which every loop's has."""
+    return {
+        "steps": config.steps,
+        "seed": config.seed,
+        "checkpoint_every": config.checkpoint_every,
+        "eval_every": config.eval_every,
+        "eval_episodes": config.eval_episodes,
+    }
+
+
+def pebble_schedule(config: RunConfig) -> PebbleSchedule:
+    """What the PEBBLE/SAC loop reads of ``config``."""
+    return PebbleSchedule(
+        **_loop_schedule(config),
+        num_seed_steps=config.pebble.num_seed_steps,
+        reset_updates=config.pebble.reset_updates,
+        batch_size=config.sac.batch_size,
+    )
+
+
+def ppo_schedule(config: RunConfig) -> PPOSchedule:
+    """What the PPO loop reads of ``config``."""
+    return PPOSchedule(
+        **_loop_schedule(config),
+        num_envs=config.prefppo.num_envs,
+        rollout_steps=config.ppo.n_steps,
+        epochs=config.ppo.n_epochs,
+        unsupervised_epochs=config.ppo.unsuper_n_epochs,
+        relabel_rollout=config.prefppo.relabel_rollout,
+    )
+
+
+def session_schedule(config: RunConfig) -> FeedbackSchedule:
+    """When the loop of ``config`` holds its feedback sessions and what each asks
+    (:func:`~reedrl.experiments.presets.feedback_schedule`: PrefPPO's at rollout boundaries)."""
+    pebble = config.pebble
+    first, every = feedback_schedule(config)
+    return FeedbackSchedule(
+        feedback=pebble.feedback,
+        queries_per_session=pebble.queries_per_session,
+        first_session_step=first,
+        session_every=every,
+        segment_length=pebble.segment_length,
+        recent_episodes=pebble.recent_episodes,
+        reference_episodes=pebble.reference_episodes,
+        reward_batch_size=config.reward.batch_size,
+    )
+
+
+# ---------------------------------------------------------------------- components
+def _set_up_torch(config: RunConfig) -> torch.device:
+    """The run's device, with torch's thread count set when the config fixes one."""
     device = resolve_device(config.device)
     if config.threads:
         torch.set_num_threads(config.threads)
+    return device
+
+
+def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> PebbleComponents:
+    """The PEBBLE/SAC loop's components (``algo=sac|pebble``); seeding happens here and only here."""
+    device = _set_up_torch(config)
     pixels = config.renders_frames
     if pixels:
         pixel_envs.default_gl_backend()  # no effect once dm_control/mujoco are imported
@@ -80,8 +147,8 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
     frames = pixel_envs.frame_shape(config.task, config.pixels.size) if pixels else None
     agent = SACAgent(obs_dim, act_dim, config.sac, device=device, generator=torch_generator(config.seed, "sac", device=device))
     capture_state, sim_state_dim = _human_state_capture(config, env)
-    parts = LoopComponents(
-        config=config,
+    parts = PebbleComponents(
+        schedule=pebble_schedule(config),
         env=env,
         eval_env=eval_env,
         agent=agent,
@@ -98,31 +165,42 @@ def build_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> 
             pixel_envs.render_frame, size=config.pixels.size, shadows=config.pixels.shadows
         )
     if config.algo == "pebble":
-        parts.entropy = StateEntropyReward(k=StateEntropyConfig().k, device=device)
-        preference = preference_parts(config, run_dir, resume, obs_dim, act_dim, env.episode_length, device, parts.rngs, frames)
-        parts.reward_model, parts.reward_trainer = preference.reward_model, preference.reward_trainer
-        parts.teacher, parts.sampler, parts.preferences = preference.teacher, preference.sampler, preference.preferences
-        parts.hooks.extend(preference.hooks)
-        parts.bonus = preference.bonus
+        learner = build_preference_learner(config, run_dir, resume, obs_dim, act_dim, env.episode_length, device, parts.rngs, frames)
+        parts.learner = learner
         if config.reward_trainer == "mrn":
-            parts.bilevel = BilevelUpdate(config.mrn, config.pebble, config.sac, parts.reward_model, preference.reward_trainer, parts.preferences)
+            parts.bilevel = BilevelUpdate(config.mrn, config.pebble, config.sac, learner.reward_model, learner.reward_trainer,
+                                          learner.preferences)
     return parts
 
 
-@dataclass
-class PreferenceParts:
-    """The preference-learning components PEBBLE and PrefPPO share."""
+def build_ppo_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> PrefPPOComponents:
+    """The PPO loop's components (``algo=ppo|prefppo``); seeding happens here and only here."""
+    device = _set_up_torch(config)
+    envs = make_vector_env(config)
+    eval_env = make_env(config.task, seed=derive_seed(config.seed, "env"), episode_length=config.episode_length, env_kwargs=config.env_kwargs)
+    obs_dim = int(envs.single_observation_space.shape[0])
+    act_dim = int(envs.single_action_space.shape[0])
+    agent = PPOAgent(obs_dim, act_dim, config.ppo, device=device, generator=torch_generator(config.seed, "ppo", device=device))
+    capture_state, sim_state_dim = _human_state_capture(config, eval_env)
+    parts = PrefPPOComponents(
+        schedule=ppo_schedule(config),
+        envs=envs,
+        eval_env=eval_env,
+        agent=agent,
+        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, sim_state_dim=sim_state_dim),
+        device=device,
+        rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
+        obs_normalizer=ObservationNormalizer(obs_dim, config.prefppo.clip_obs, config.prefppo.normalize_obs),
+        # the sync vector env's own envs (check_human refuses async ones with the human teacher)
+        capture_states=None if capture_state is None else lambda vector: np.stack([capture_state(e) for e in vector.envs]),
+    )
+    if config.algo == "prefppo":
+        parts.phase_states = PhaseStates(obs_dim)
+        parts.learner = build_preference_learner(config, run_dir, resume, obs_dim, act_dim, eval_env.episode_length, device, parts.rngs)
+    return parts
 
-    reward_model: RewardEnsemble
-    reward_trainer: RewardTrainer
-    teacher: Teacher
-    sampler: QuerySampler
-    preferences: PreferenceDataset
-    hooks: list[LoopHook]
-    bonus: RuneBonus | None
 
-
-def preference_parts(
+def build_preference_learner(
     config: RunConfig,
     run_dir: RunDirectory,
     resume: bool,
@@ -132,24 +210,22 @@ def preference_parts(
     device: torch.device,
     rngs: dict[str, np.random.Generator],
     frames: tuple[int, int, int] | None = None,
-) -> PreferenceParts:
-    """Reward ensemble and trainer, teacher, sampler, the hooks (REED, the reward probe), RUNE's
-    bonus and the durable preference log (reopened on resume), seeded from the run seed."""
+) -> PreferenceLearner:
+    """The preference learner of PEBBLE and PrefPPO: reward ensemble and trainer, teacher,
+    sampler, the hooks (REED, the reward probe, the query recorder), RUNE's bonus, the entropy
+    reward and the durable preference log (reopened on resume), seeded from the run seed.
+    ``rngs``: the loop's named generators, which the sessions and the probe draw from."""
     pebble = config.pebble
+    entropy = StateEntropyReward(k=StateEntropyConfig().k, device=device)
     reward_model = RewardEnsemble(
         frames or obs_dim, act_dim, config.reward, device=device, generator=torch_generator(config.seed, "reward", device=device)
     )
     hooks: list[LoopHook] = []
-    if config.aux_task is not None:
-        from reedrl.reed.task import REEDHook
-
-        assert config.aux_objective is not None
-        hooks.append(
-            REEDHook(
-                config.reed, config.aux_objective, reward_model, torch_generator(config.seed, "reed", device=device),
-                task=config.aux_task,
-            )
-        )
+    aux = registry.get("aux", config.aux)
+    if aux.build is not None:
+        # REED's stream is "reed", as in every run so far; another auxiliary task draws from "aux".
+        stream = "reed" if aux.section == "reed" else "aux"
+        hooks.append(aux.build(reward_model, torch_generator(config.seed, stream, device=device), _section(config, aux)))
     if pebble.reward_probe_size > 0:
         hooks.append(RewardProbe(pebble.reward_probe_size, rngs["probe"]))
     if resume and run_dir.preferences_path.exists():
@@ -163,16 +239,65 @@ def preference_parts(
     if _records_queries(config):
         from reedrl.human.record import QueryRecorder
 
-        hooks.append(QueryRecorder.for_run(config, run_dir.path, window=getattr(reward_trainer, "window", 0)))
-    return PreferenceParts(
-        reward_model=reward_model,
-        reward_trainer=reward_trainer,
-        teacher=_make_run_teacher(config, run_dir, episode_length),
-        sampler=make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier),
-        preferences=preferences,
+        hooks.append(QueryRecorder.for_run(config, run_dir.path, window=reward_trainer.window))
+    return PreferenceLearner(
+        session_schedule(config),
+        reward_model,
+        reward_trainer,
+        _make_run_teacher(config, run_dir, episode_length),
+        make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier),
+        preferences,
+        entropy,
+        rngs,
         hooks=hooks,
-        bonus=RuneBonus(config.rune) if config.bonus == "rune" else None,
+        bonus=_build_bonus(config),
+        relabel_chunk=pebble.relabel_chunk,
     )
+
+
+def _section(config: RunConfig, method: registry.Method) -> Any:
+    """The config section a registered method reads (``config.reed``, ``config.rune``), or None."""
+    return getattr(config, method.section) if method.section is not None else None
+
+
+def _build_bonus(config: RunConfig) -> Any:
+    """The run's exploration bonus on r_hat (``bonus``; RUNE's :class:`~reedrl.rewards.rune.RuneBonus`), or None."""
+    method = registry.get("bonus", config.bonus)
+    return method.build(_section(config, method)) if method.build is not None else None
+
+
+# ---------------------------------------------------------------------- vector envs
+def resolve_vector_env(config: RunConfig) -> str:
+    """``prefppo.vector_env`` with ``auto`` resolved: ``sharded`` for a simulator task (DMC,
+    MetaWorld) when the run has 2+ torch threads (``threads``, or torch's default when unset),
+    needs no simulator states from the envs (a human teacher's clips or ``human.record`` read
+    them in this process) and the platform has a forkserver (not Windows); else ``sync``. A toy
+    task's envs are too cheap to pay for a process hop per step; a one-thread run (a sweep's)
+    keeps to its core."""
+    choice = config.prefppo.vector_env
+    if choice != "auto":
+        return choice
+    threads = config.threads if config.threads is not None else torch.get_num_threads()
+    simulator = config.task.startswith(("dmc/", "metaworld/"))
+    needs_states = config.pebble.teacher == HUMAN_TEACHER or config.human.record
+    # The workers start from a forkserver, which Windows lacks.
+    forkserver = "forkserver" in multiprocessing.get_all_start_methods()
+    sharded = simulator and threads >= 2 and not needs_states and forkserver
+    return "sharded" if sharded else "sync"
+
+
+def make_vector_env(config: RunConfig) -> gym.vector.VectorEnv:
+    """``prefppo.num_envs`` copies of the task (one construction seed: a MetaWorld goal is the
+    run's, as for SAC), sync, async or sharded (:func:`resolve_vector_env`), with autoreset
+    disabled (the loop resets, seeded)."""
+    env_seed = derive_seed(config.seed, "env")
+    build = functools.partial(make_env, config.task, seed=env_seed, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
+    fns = [build] * config.prefppo.num_envs
+    kind = resolve_vector_env(config)
+    if kind == "sharded":
+        return ShardedVectorEnv(fns, num_workers=config.prefppo.env_workers)
+    cls = gym.vector.SyncVectorEnv if kind == "sync" else gym.vector.AsyncVectorEnv
+    return cls(fns, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
 
 
 # ---------------------------------------------------------------------- the human teacher
@@ -183,10 +308,17 @@ def _make_run_teacher(config: RunConfig, run_dir: RunDirectory, episode_length: 
         from reedrl.human.teacher import HumanTeacher
 
         return HumanTeacher.for_run(config, run_dir.path)
-    return make_teacher(
-        pebble.teacher, segment_length=pebble.segment_length, episode_length=episode_length,
-        seed=derive_seed(config.seed, "teacher"), **pebble.teacher_overrides,
-    )
+    return _build_teacher(config, episode_length, seed=derive_seed(config.seed, "teacher"))
+
+
+def _build_teacher(config: RunConfig, episode_length: int, seed: int) -> Teacher:
+    """A registered synthetic teacher (``pebble.teacher``: a B-Pref preset or a plugin's) with
+    ``pebble.teacher_overrides``."""
+    pebble = config.pebble
+    build = registry.get("teacher", pebble.teacher).build
+    if build is None:
+        raise UnknownNameError("teacher", pebble.teacher, [name for name in registry.names("teacher") if name != HUMAN_TEACHER])
+    return build(segment_length=pebble.segment_length, episode_length=episode_length, seed=seed, **pebble.teacher_overrides)
 
 
 def _records_queries(config: RunConfig) -> bool:
@@ -205,74 +337,28 @@ def _human_state_capture(config: RunConfig, env: Any) -> tuple[Any, int | None]:
     return capture, int(capture(env).shape[0])
 
 
-def build_ppo_components(config: RunConfig, run_dir: RunDirectory, resume: bool) -> PrefPPOComponents:
-    """The PPO loop's components (``algo=ppo|prefppo``); seeding happens here and only here."""
-    device = resolve_device(config.device)
-    if config.threads:
-        torch.set_num_threads(config.threads)
-    envs = make_vector_env(config)
-    eval_env = make_env(config.task, seed=derive_seed(config.seed, "env"), episode_length=config.episode_length, env_kwargs=config.env_kwargs)
-    obs_dim = int(envs.single_observation_space.shape[0])
-    act_dim = int(envs.single_action_space.shape[0])
-    agent = PPOAgent(obs_dim, act_dim, config.ppo, device=device, generator=torch_generator(config.seed, "ppo", device=device))
-    capture_state, sim_state_dim = _human_state_capture(config, eval_env)
-    parts = PrefPPOComponents(
-        config=config,
-        envs=envs,
-        eval_env=eval_env,
-        agent=agent,
-        buffer=ReplayBuffer(obs_dim, act_dim, config.capacity, sim_state_dim=sim_state_dim),
-        device=device,
-        rngs={name: numpy_generator(config.seed, name) for name in RNG_STREAMS},
-        obs_normalizer=ObservationNormalizer(obs_dim, config.prefppo.clip_obs, config.prefppo.normalize_obs),
-        # the sync vector env's own envs (check_human refuses async ones with the human teacher)
-        capture_states=None if capture_state is None else lambda vector: np.stack([capture_state(e) for e in vector.envs]),
-    )
-    if config.algo == "prefppo":
-        parts.entropy = StateEntropyReward(k=StateEntropyConfig().k, device=device)
-        parts.phase_states = PhaseStates(obs_dim)
-        preference = preference_parts(config, run_dir, resume, obs_dim, act_dim, eval_env.episode_length, device, parts.rngs)
-        parts.reward_model, parts.reward_trainer = preference.reward_model, preference.reward_trainer
-        parts.teacher, parts.sampler, parts.preferences = preference.teacher, preference.sampler, preference.preferences
-        parts.hooks.extend(preference.hooks)
-        parts.bonus = preference.bonus
-    return parts
-
-
-def _component_states(parts: LoopComponents | PrefPPOComponents, state: LoopState | PrefPPOState) -> dict[str, Any]:
+# ---------------------------------------------------------------------- checkpoints
+def _component_states(parts: PebbleComponents | PrefPPOComponents, state: LoopState) -> dict[str, Any]:
     out: dict[str, Any] = {
         "loop": copy.deepcopy(vars(state)),
         "agent": parts.agent.state_dict(),
         "rngs": {name: rng.bit_generator.state for name, rng in parts.rngs.items()},
-        "hooks": [h.state_dict() for h in parts.hooks],
     }
-    if parts.preferences is not None:
-        out["preference_queries"] = parts.preferences.num_queries  # what a resume must find in the log
+    # A run without a learner has no hooks; the key stays, as in every checkpoint so far.
+    out.update(parts.learner.state_dict() if parts.learner is not None else {"hooks": []})
     if isinstance(parts, PrefPPOComponents):
         out["obs_normalizer"] = parts.obs_normalizer.state_dict()
         if parts.phase_states is not None:
             out["phase_states"] = parts.phase_states.state_dict()
-    if parts.learns_reward:
-        assert parts.entropy and parts.reward_model and parts.reward_trainer and parts.teacher
-        out["entropy"] = parts.entropy.state_dict()
-        out["reward_model"] = parts.reward_model.state_dict()
-        out["reward_trainer"] = parts.reward_trainer.state_dict()
-        out["teacher"] = parts.teacher.state_dict()
     return out
 
 
-def _restore(parts: LoopComponents | PrefPPOComponents, saved: dict[str, Any]) -> LoopState | PrefPPOState:
+def _restore(parts: PebbleComponents | PrefPPOComponents, saved: dict[str, Any]) -> LoopState:
     parts.agent.load_state_dict(saved["agent"])
     for name, rng_state in saved["rngs"].items():
         parts.rngs[name].bit_generator.state = rng_state
-    for hook, hook_state in zip(parts.hooks, saved["hooks"], strict=True):
-        hook.load_state_dict(hook_state)
-    if parts.learns_reward:
-        assert parts.entropy and parts.reward_model and parts.reward_trainer and parts.teacher
-        parts.entropy.load_state_dict(saved["entropy"])
-        parts.reward_model.load_state_dict(saved["reward_model"])
-        parts.reward_trainer.load_state_dict(saved["reward_trainer"])
-        parts.teacher.load_state_dict(saved["teacher"])
+    if parts.learner is not None:
+        parts.learner.load_state_dict(saved)
     if isinstance(parts, PrefPPOComponents):
         parts.obs_normalizer.load_state_dict(saved["obs_normalizer"])
         if "phase_states" in saved:
@@ -327,8 +413,8 @@ def train(
     counted (:func:`check_preference_log`); the damaged log is kept beside it first.
     """
     config = run_dir.config
-    parts: LoopComponents | PrefPPOComponents
-    state: LoopState | PrefPPOState
+    parts: PebbleComponents | PrefPPOComponents
+    state: LoopState
     checkpoint = run_dir.latest_checkpoint() if resume else None
     saved = _load_checkpoint_state(run_dir, checkpoint) if checkpoint is not None else None
     if resume:
@@ -347,7 +433,7 @@ def train(
             assert saved is not None
             try:
                 parts.buffer = ReplayBuffer.load(checkpoint / "buffer")
-                if isinstance(parts, LoopComponents) and (parts.buffer.bonuses is not None) != (config.bonus != "none"):
+                if isinstance(parts, PebbleComponents) and (parts.buffer.bonuses is not None) != (config.bonus != "none"):
                     raise ValueError(f"its buffer {'has' if parts.buffer.bonuses is not None else 'lacks'} "
                                      f"reward bonuses but the config says bonus={config.bonus}")
                 state = _restore(parts, saved)
@@ -364,7 +450,8 @@ def train(
 
     sitting = run_dir.record_sitting(state.step, resume)
     logger = RunLogger(run_dir.path, purge_step=state.step if resume else None)
-    probe = next((h for h in parts.hooks if isinstance(h, RewardProbe)), None)
+    learner = parts.learner
+    probe = next((h for h in learner.hooks if isinstance(h, RewardProbe)), None) if learner is not None else None
     bar = _Progress(config, state.step, progress)
     wall_start = time.perf_counter()
 
@@ -383,8 +470,8 @@ def train(
             logger.row("sessions.csv", {"step": s.step, "session": s.sessions - 1, **data})  # 0-based, as the preference log
             if probe is not None and probe.latest is not None:
                 logger.row(PROBE_FILE, probe.row(s.step, s.sessions - 1))
-            assert parts.preferences is not None
-            if (warning := uninformative_labels(parts.preferences.session_labels(s.sessions - 1), s.sessions - 1)):
+            assert learner is not None
+            if (warning := uninformative_labels(learner.preferences.session_labels(s.sessions - 1), s.sessions - 1)):
                 warnings.warn(RunWarning(f"{run_dir.path.name}: {warning}"), stacklevel=2)
         elif event == "eval":
             returns, successes = data["returns"], data["successes"]
@@ -415,11 +502,10 @@ def train(
     finally:
         bar.close()
         logger.close()
-        for closing in (parts.teacher, *getattr(parts, "hooks", ())):
-            if (close := getattr(closing, "close", None)) is not None:
-                close()  # the human teacher's labelling server, the query recorder's store
-    if parts.reward_model is not None:
-        save_reward_model(run_dir.path, parts.reward_model)
+        if learner is not None:
+            learner.close()  # the human teacher's labelling server, the query recorder's store
+    if learner is not None:
+        save_reward_model(run_dir.path, learner.reward_model)
     summary = {
         "task": config.task,
         "algo": config.algo,
@@ -439,10 +525,10 @@ def train(
         "machine": sitting["machine"],
         "sittings": len(run_dir.sittings()),
     }
-    if parts.preferences is not None:
+    if learner is not None:
         # From the durable log, so sessions of every sitting count.
-        labels = parts.preferences.session_labels
-        summary["label_warnings"] = [w for i in parts.preferences.session_ids if (w := uninformative_labels(labels(i), i))]
+        labels = learner.preferences.session_labels
+        summary["label_warnings"] = [w for i in learner.preferences.session_ids if (w := uninformative_labels(labels(i), i))]
     run_dir.write_summary(summary)
     return summary
 
@@ -535,6 +621,12 @@ def check_components(config: RunConfig) -> None:
     frames = pixel_envs.frame_shape(config.task, config.pixels.size) if config.renders_frames else None  # toy: none
     env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
     episode_length = env.episode_length
+    if not config.task.startswith(("dmc/", "metaworld/", "toy/")):
+        # Another suite's frames and clip states are a MuJoCo env's (reedrl.envs.mujoco_view).
+        if config.renders_frames:
+            require_mujoco_env(env, config.task, "reward.obs=pixels")
+        if config.learns_reward and (config.pebble.teacher == HUMAN_TEACHER or config.human.record):
+            require_mujoco_env(env, config.task, "human labelling (pebble.teacher=human, human.record)")
     check_sizes(config, int(env.observation_space.shape[0]), int(env.action_space.shape[0]), episode_length, frames)
     if config.learns_reward:
         pebble = config.pebble
@@ -560,8 +652,8 @@ def check_components(config: RunConfig) -> None:
                 f"prefppo.unsup_steps={config.prefppo.unsup_steps}: the first feedback session (step {first}, "
                 f"{first // config.prefppo.num_envs} steps per env) needs a complete episode ({episode_length} steps) before it"
             )
-        if pebble.teacher not in (*TEACHER_PRESETS, HUMAN_TEACHER):
-            raise UnknownNameError("teacher", pebble.teacher, [*TEACHER_PRESETS, HUMAN_TEACHER])
+        if pebble.teacher not in registry.names("teacher"):
+            raise UnknownNameError("teacher", pebble.teacher, registry.names("teacher"))
         if pebble.teacher == HUMAN_TEACHER:
             from reedrl.human.teacher import check_human
 
@@ -571,13 +663,7 @@ def check_components(config: RunConfig) -> None:
                 from reedrl.human.teacher import check_states
 
                 check_states(config.task, config.algo, resolve_vector_env(config), "human.record=true")
-            make_teacher(
-                pebble.teacher,
-                segment_length=pebble.segment_length,
-                episode_length=episode_length,
-                seed=0,
-                **pebble.teacher_overrides,
-            )
+            _build_teacher(config, episode_length, seed=0)
         make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier)
 
 

@@ -96,7 +96,15 @@ def state_capture(task: str) -> StateCapture:
             return np.concatenate([data.qpos, data.qvel, data.mocap_pos.ravel(), data.mocap_quat.ravel()]).astype(np.float64)
 
         return capture
-    raise ClipError(f"the human teacher renders clips of dmc/, metaworld/ and toy/ tasks only, not {task}")
+
+    # Any other task: a MuJoCo env's (qpos, qvel) (reedrl.envs.mujoco_view), else one line why.
+    def mujoco_state(env: Any) -> np.ndarray:
+        from reedrl.envs import mujoco_view
+
+        mujoco_view.require_mujoco_env(env, task, "human labelling (pebble.teacher=human, human.record)")
+        return mujoco_view.get_state(env)
+
+    return mujoco_state
 
 
 def state_dim(task: str, env: Any) -> int:
@@ -107,19 +115,25 @@ def state_dim(task: str, env: Any) -> int:
 class Renderer:
     """Frames of simulator states: ``render(states (l, P)) -> (l, size, size, 3) uint8``."""
 
-    def __init__(self, task: str, size: int, episode_length: int | None = None, env_seed: int = 0) -> None:
+    def __init__(self, task: str, size: int, episode_length: int | None = None, env_seed: int = 0,
+                 env_kwargs: dict[str, Any] | None = None) -> None:
         self.task, self.size = task, size
         self.suite = task.partition("/")[0]
         self._env: Any = None
-        self._episode_length, self._env_seed = episode_length, env_seed
-        if self.suite not in ("dmc", "metaworld", "toy"):
-            raise ClipError(f"the human teacher renders clips of dmc/, metaworld/ and toy/ tasks only, not {task}")
+        self._episode_length, self._env_seed, self._env_kwargs = episode_length, env_seed, dict(env_kwargs or {})
+        # dmc, metaworld and toy have their own paths; any other task is a MuJoCo env's
+        # (reedrl.envs.mujoco_view: restore (qpos, qvel), render its own camera).
+        self.mujoco = self.suite not in ("dmc", "metaworld", "toy")
 
     def warm(self) -> None:
         if self.suite == "dmc":
             self._physics().render(self.size, self.size, camera_id=0)
         elif self.suite == "metaworld":
             self._metaworld_frame(None)
+        elif self.mujoco:
+            from reedrl.envs import mujoco_view
+
+            mujoco_view.render_rgb(self._make_env(), self.size)
 
     def _make_env(self) -> Any:
         if self._env is None:
@@ -128,9 +142,13 @@ class Renderer:
 
             # MetaWorld: the run's construction seed gives the run's task (goal, object
             # placement), and a reset puts them into the model.
-            self._env = make_env(self.task, seed=self._env_seed, episode_length=self._episode_length)
-            if self.suite == "metaworld":
+            self._env = make_env(self.task, seed=self._env_seed, episode_length=self._episode_length, env_kwargs=self._env_kwargs)
+            if self.suite == "metaworld" or self.mujoco:
                 self._env.reset()
+            if self.mujoco:
+                from reedrl.envs import mujoco_view
+
+                mujoco_view.require_mujoco_env(self._env, self.task, "human labelling")
         return self._env
 
     def _physics(self) -> Any:
@@ -157,6 +175,14 @@ class Renderer:
             return np.stack([_toy_frame(state, self.size) for state in states])
         if self.suite == "metaworld":
             return np.stack([self._metaworld_frame(state) for state in states])
+        if self.mujoco:
+            from reedrl.envs import mujoco_view
+
+            env, frames = self._make_env(), []
+            for state in states:
+                mujoco_view.set_state(env, state)
+                frames.append(mujoco_view.render_rgb(env, self.size))
+            return np.stack(frames)
         physics = self._physics()
         frames = []
         for state in states:

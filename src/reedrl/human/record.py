@@ -33,8 +33,9 @@ class QueryRecorder(LoopHook):
     centre ``segment_length`` steps the synthetic teacher judged."""
 
     def __init__(self, run_dir: Path, config: HumanConfig, task: str, seed: int, segment_length: int,
-                 episode_length: int | None, fps_real: float | None, window: int = 0) -> None:
-        self.store = open_run_store(run_dir, config, task, seed, episode_length, fps_real)
+                 episode_length: int | None, fps_real: float | None, window: int = 0,
+                 env_kwargs: dict[str, Any] | None = None) -> None:
+        self.store = open_run_store(run_dir, config, task, seed, episode_length, fps_real, env_kwargs)
         self.store.set_meta(recorded_teacher=True)
         self.seed, self.segment_length, self.window = seed, segment_length, window
 
@@ -45,7 +46,7 @@ class QueryRecorder(LoopHook):
 
         env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
         return cls(run_dir, config.human, config.task, config.seed, config.pebble.segment_length,
-                   config.episode_length, real_fps(config.task, env), window=window)
+                   config.episode_length, real_fps(config.task, env), window=window, env_kwargs=config.env_kwargs)
 
     def after_reward_update(self, context: SessionContext) -> dict[str, float]:
         pairs, indices = context.preferences.session_queries(context.session)

@@ -251,7 +251,8 @@ def open_run(run_dir: Path, lease_s: float | None = None) -> tuple[LabelStore, A
         store.lease_s = lease_s
     elif "lease_s" in meta:
         store.lease_s = float(meta["lease_s"])
-    renderer = Renderer(meta["task"], int(meta.get("clip_size", 256)), meta.get("episode_length"), int(meta.get("env_seed", 0)))
+    renderer = Renderer(meta["task"], int(meta.get("clip_size", 256)), meta.get("episode_length"), int(meta.get("env_seed", 0)),
+                        env_kwargs=meta.get("env_kwargs") or {})
     fps = float(meta.get("fps", 25.0))
     clips = ClipCache(store, folder / "clips", renderer, fps)
     settings = ServerSettings(instruction=meta.get("instruction", ""), fps=fps, real_fps=meta.get("real_fps"))

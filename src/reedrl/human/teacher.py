@@ -60,20 +60,20 @@ def real_fps(task: str, env: Any) -> float | None:
     """Simulator steps per second of real time (DMC: 1 / control timestep), for the page."""
     if task.startswith("dmc/"):
         return 1.0 / float(env.unwrapped.dmc_env.control_timestep())
-    if task.startswith("metaworld/") and getattr(env.unwrapped, "dt", None):
-        return 1.0 / float(env.unwrapped.dt)  # mujoco timestep x frame skip
+    if not task.startswith(("dmc/", "toy/")) and getattr(env.unwrapped, "dt", None):
+        return 1.0 / float(env.unwrapped.dt)  # MuJoCo envs (Meta-World, gymnasium's): timestep x frame skip
     return None
 
 
 def open_run_store(run_dir: Path, config: HumanConfig, task: str, seed: int, episode_length: int | None,
-                   fps_real: float | None) -> LabelStore:
+                   fps_real: float | None, env_kwargs: dict[str, Any] | None = None) -> LabelStore:
     """The run's labelling store (``RUN/human/labels.sqlite``) with what its server needs to
     render and explain the clips: the task, the env seed (MetaWorld's objects and goal), the
     clip settings and the instruction."""
     store = LabelStore(Path(run_dir) / "human" / "labels.sqlite", lease_s=config.lease_s)
     store.set_meta(
         task=task, env_seed=derive_seed(seed, "env"), clip_size=config.clip_size, fps=config.fps, real_fps=fps_real,
-        episode_length=episode_length,
+        episode_length=episode_length, env_kwargs=dict(env_kwargs or {}),
         instruction=config.instruction or default_instruction(task), lease_s=config.lease_s, mode=config.mode,
         trainer_status="training",
     )
@@ -108,6 +108,7 @@ class HumanTeacher:
 
     name = "human"
     costly = True  # each label costs a person's time: never relabelled on resume
+    asks_person = True  # the session hands a person the queries (label_queries), not their rewards
 
     def __init__(
         self,
@@ -120,12 +121,13 @@ class HumanTeacher:
         fps_real: float | None = None,
         log: Log = _stderr,
         start_server: bool = True,
+        env_kwargs: dict[str, Any] | None = None,
     ) -> None:
         require_extra()
         ffmpeg_exe()
         self.config, self.run_dir, self.task = config, Path(run_dir), task
         self.segment_length, self.seed, self.log = segment_length, seed, log
-        self.store = open_run_store(self.run_dir, config, task, seed, episode_length, fps_real)
+        self.store = open_run_store(self.run_dir, config, task, seed, episode_length, fps_real, env_kwargs)
         self.token = config.token or (None if is_loopback(config.host) else _run_token(self.run_dir / "human" / "token"))
         self.port = config.port or free_port(config.host)
         self._server: subprocess.Popen | None = None
@@ -141,7 +143,8 @@ class HumanTeacher:
 
         env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
         return cls(config.human, run_dir, config.task, config.pebble.segment_length, config.seed,
-                   episode_length=config.episode_length, fps_real=real_fps(config.task, env), log=log)
+                   episode_length=config.episode_length, fps_real=real_fps(config.task, env), log=log,
+                   env_kwargs=config.env_kwargs)
 
     # ------------------------------------------------------------------ the Teacher protocol
     def label(self, rewards_1: np.ndarray, rewards_2: np.ndarray) -> np.ndarray:

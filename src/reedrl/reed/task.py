@@ -210,3 +210,10 @@ class REEDHook(LoopHook):
             self.task.generator.set_state(state["generator"].cpu())
         if self.config.freeze_encoder and self.updates:
             self._set_shared_trainable(False)
+
+
+def build_reed_hook(reward_model: RewardEnsemble, generator: torch.Generator, config: REEDConfig, *, task: str,
+                    objective: str) -> REEDHook:
+    """The registry's builder of the ``reed-*`` and ``image-aug-*`` auxiliary tasks
+    (``reedrl.registry``, kind ``aux``): ``task`` and ``objective`` come with the name."""
+    return REEDHook(config, objective, reward_model, generator, task=task)

@@ -20,7 +20,12 @@ Builders by kind (what the run calls; keyword arguments):
 - ``sampler``: ``build(candidate_multiplier=int) -> QuerySampler``;
 - ``reward_trainer``: ``build(ensemble, config, rng, surf=, segment_length=, recent_episodes=)``
   ``-> RewardTrainer`` (``reedrl.algorithms.hooks.RewardTrainer``);
-- ``teacher``: ``build(segment_length=, episode_length=, seed=, **teacher_overrides) -> Teacher``;
+- ``teacher``: ``build(segment_length=, episode_length=, seed=, **teacher_overrides) -> Teacher``
+  (``reedrl.teachers.base.Teacher``: ``name``, ``costly``, ``asks_person``, ``label``, ``state_dict``);
+- ``aux``: ``build(reward_model, generator, config) -> LoopHook`` (``reedrl.algorithms.hooks.LoopHook``;
+  ``config`` is the run config's ``section`` or None, ``generator`` a seeded ``torch.Generator``);
+- ``bonus``: ``build(config) -> bonus`` with ``score(reward_model, obs, actions) -> (r_hat, bonus)``
+  and ``weight(step) -> float`` (``reedrl.rewards.rune.RuneBonus``; ``config`` as for ``aux``);
 - ``task``: ``build(**env_kwargs) -> gymnasium.Env`` (adapted as a factory task,
   :mod:`reedrl.envs.gym_tasks`; ``seed=`` is added when the callable takes it).
 """

@@ -31,6 +31,7 @@ for objective in ("distillation", "contrastive"):
              description=f"REED with the {objective} SPR objective (self-predictive representations)",
              citation="paper Sec. 4, Tables 5-6", section="reed", loops_reason=_LEARNS,
              report_name=f"REED ({objective})", prefppo_report_name=f"{objective} REED",
+             build=functools.partial(lazy("reedrl.reed.task", "build_reed_hook"), task="spr", objective=objective),
              extra={"task": "spr", "objective": objective, "network": "saf"})
 for objective in ("distillation", "contrastive"):
     register("aux", f"image-aug-{objective}",
@@ -38,6 +39,7 @@ for objective in ("distillation", "contrastive"):
              citation='paper App. "Image Aug. Task Details", table T-ImgAug', section="reed", loops_reason=_LEARNS,
              observations=("pixels",), observations_reason="it augments image frames",
              report_name=f"Image aug. ({objective})", prefppo_report_name=f"{objective} image aug.",
+             build=functools.partial(lazy("reedrl.reed.task", "build_reed_hook"), task="image-aug", objective=objective),
              extra={"task": "image-aug", "objective": objective, "network": "saf"})
 
 # ---------------------------------------------------------------------- bonuses (--bonus)

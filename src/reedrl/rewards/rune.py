@@ -39,6 +39,9 @@ class RuneConfig:
 class RuneBonus:
     """Scores transitions with (ensemble mean, ensemble std) and weights the std by ``beta_t``."""
 
+    metric_prefix = "rune"
+    """Its relabel metrics are ``rune/beta`` and ``rune/bonus_mean`` (sessions.csv)."""
+
     def __init__(self, config: RuneConfig | None = None) -> None:
         self.config = config if config is not None else RuneConfig()
 

@@ -22,12 +22,8 @@ import torch
 from torch import nn
 
 from reedrl.nn import EnsembleLinear
-from reedrl.rewards.ensemble import (
-    RewardModelConfig,
-    reset_ensemble_linear_,
-    row_shards,
-    sharded_forward,
-)
+from reedrl.rewards.config import RewardModelConfig
+from reedrl.rewards.layers import reset_ensemble_linear_, row_shards, sharded_forward
 
 
 class SAFRewardNetwork(nn.Module):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -12,6 +12,9 @@ from reedrl.nn import optim
 from reedrl.rewards.ensemble import RewardEnsemble, RewardModelConfig
 from reedrl.rewards.losses import bradley_terry_loss, preference_accuracy_counts
 from reedrl.utils.rng import require_generator
+
+if TYPE_CHECKING:
+    from reedrl.data.unlabelled import UnlabelledPool
 
 CPU_MICRO_BATCH = 8
 """Default pairs per forward/backward on CPU (``RewardModelConfig.micro_batch_size`` = None):
@@ -39,6 +42,13 @@ class PreferenceRewardTrainer:
     pairs by default), each gathered and run as above, whose gradients accumulate: the same
     step up to float summation order, with activations small enough to stay in cache.
     """
+
+    window = 0
+    """Segments are stored as they are labelled: no steps on either side (``RewardTrainer.window``)."""
+    pool: UnlabelledPool | None = None
+    """No unlabelled pairs (``RewardTrainer.pool``)."""
+    unlabelled_per_query = 0
+    """No pool to add pairs to."""
 
     def __init__(
         self, ensemble: RewardEnsemble, config: RewardModelConfig, rng: np.random.Generator

@@ -23,10 +23,16 @@ class Teacher(Protocol):
     ``costly`` tells the loop whether a label is expensive to obtain. Synthetic teachers are
     not (``False``): on resume the loop may simply relabel. A human teacher is (``True``): on
     resume the loop only asks for labels that are missing from the checkpoint.
+
+    ``asks_person`` tells the feedback session how to ask: ``False``, with the segments'
+    ground-truth rewards (:meth:`label`); ``True``, a person who watches the queries themselves
+    (the teacher is then also a :class:`QueryTeacher`, asked through
+    :meth:`QueryTeacher.label_queries`).
     """
 
     name: str
     costly: bool
+    asks_person: bool
 
     def label(self, rewards_1: np.ndarray, rewards_2: np.ndarray) -> np.ndarray:
         """``(N, H)`` ground-truth per-step rewards of each segment -> ``(N,)`` float labels."""
@@ -63,8 +69,8 @@ class QueryContext:
 @runtime_checkable
 class QueryTeacher(Protocol):
     """A teacher that labels the queries themselves rather than their rewards: a person who
-    watches clips (:class:`reedrl.human.teacher.HumanTeacher`). The feedback session asks it
-    instead of :meth:`Teacher.label`.
+    watches clips (:class:`reedrl.human.teacher.HumanTeacher`), whose ``asks_person`` is True.
+    The feedback session asks it instead of :meth:`Teacher.label`.
 
     Its labels need not belong to this session's queries: a person may answer after the
     session moved on (``human.mode=async``), so it returns the labelled pairs the log lacks.

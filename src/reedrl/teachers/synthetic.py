@@ -116,6 +116,7 @@ class SyntheticTeacher:
     """
 
     costly: bool = False  # labels cost nothing: the loop may recompute them on resume
+    asks_person: bool = False  # labels come from the segments' ground-truth rewards
 
     def __init__(
         self,

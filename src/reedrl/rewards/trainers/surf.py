@@ -80,6 +80,11 @@ class SURFRewardTrainer:
         """w: steps stored on each side of the labelled centre."""
         return self.surf.window
 
+    @property
+    def unlabelled_per_query(self) -> int:
+        """Uniform pairs the feedback session adds to ``pool`` per query (``surf.inv_label_ratio``)."""
+        return self.surf.inv_label_ratio
+
     def train(
         self,
         obs_1: np.ndarray,
