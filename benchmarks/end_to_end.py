@@ -32,8 +32,8 @@ import torch
 import yaml
 
 from reedrl.algorithms.pebble import LoopState, PebbleLoop
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.run import build_components, new_run
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.train import build_components, new_run
 
 PROTOCOL = Path(__file__).parent / "protocols" / "cpu-mini.yaml"
 TASK = "walker-walk"

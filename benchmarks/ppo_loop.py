@@ -41,8 +41,8 @@ from reedrl.agents import PPOAgent, PPOConfig, PPORollout
 from reedrl.algorithms.prefppo import PrefPPOLoop, PrefPPOState
 from reedrl.envs import make_env
 from reedrl.envs.sharded import ShardedVectorEnv
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.run import build_ppo_components, new_run
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.train import build_ppo_components, new_run
 
 TASK = "walker-walk"
 

@@ -30,11 +30,11 @@ from reedrl.algorithms.hooks import SessionContext
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
-from reedrl.experiments.presets import resolve_config
 from reedrl.reed.losses import top1_accuracy
 from reedrl.reed.sources import held_out
 from reedrl.reed.task import REEDHook
 from reedrl.rewards import RewardEnsemble
+from reedrl.runs.presets import resolve_config
 
 TASK = "walker-walk"
 SETTINGS = {

@@ -544,8 +544,8 @@ def checkpoint_figures(record: Callable[..., None], rng: np.random.Generator) ->
     """checkpoint_100k_frames: the first save of 100k image transitions and one 5k steps later."""
     import tempfile
 
-    from reedrl.experiments.presets import resolve_config
-    from reedrl.experiments.rundir import RunDirectory
+    from reedrl.runs.presets import resolve_config
+    from reedrl.runs.rundir import RunDirectory
 
     frame = (3, 50, 50)
     buffer = filled_frame_buffer(100_000, frame, rng)

@@ -29,7 +29,7 @@ import sys
 import tarfile
 from pathlib import Path
 
-from reedrl.experiments.rundir import RunDirectory
+from reedrl.runs.rundir import RunDirectory
 
 ROOT = Path(__file__).resolve().parent.parent
 ARCHIVE_SUFFIX = ".tar.xz"

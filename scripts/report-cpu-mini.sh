@@ -57,8 +57,8 @@ fi
 import json, os, platform, sys, time
 from collections import Counter
 from pathlib import Path
-from reedrl.experiments.sweep import SweepSpec, expand
-from reedrl.experiments.rundir import read_sittings
+from reedrl.sweeps.spec import SweepSpec, expand
+from reedrl.runs.rundir import read_sittings
 from reedrl.utils.machine import cpu_model
 protocol, out = sys.argv[1], Path(sys.argv[2])
 logs = out / "runs"

@@ -45,7 +45,7 @@ def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
 # wrote it: no cleanup at all, and nothing of the loop after the checkpoint has run.
 _DIE_AFTER_CHECKPOINT = """
 import os, signal, sys
-from reedrl.experiments.rundir import RunDirectory
+from reedrl.runs.rundir import RunDirectory
 original = RunDirectory.save_checkpoint
 die_at = int(os.environ["REEDRL_DIE_AT"])
 def save_then_die(self, step, state, buffer):

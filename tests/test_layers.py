@@ -2,7 +2,8 @@
 
 The bottom and middle layers (data, teachers, queries, rewards, agents, reed, algorithms) know
 nothing of how a run is configured, started or shown: no module of theirs imports
-``reedrl.experiments``, ``reedrl.human`` or ``reedrl.interfaces``, at the top or inside a
+``reedrl.runs``, ``reedrl.sweeps``, ``reedrl.reports``, ``reedrl.experiments`` (their
+deprecated old name), ``reedrl.human`` or ``reedrl.interfaces``, at the top or inside a
 function. And no two modules anywhere import each other (issue 27): such a pair is one concept
 split in two, or needs a third module both use.
 """
@@ -17,7 +18,7 @@ import pytest
 
 SOURCE = Path(__file__).resolve().parents[1] / "src"
 LOWER_LAYERS = ("algorithms", "agents", "rewards", "reed", "data", "queries", "teachers")
-UPPER_LAYERS = ("reedrl.experiments", "reedrl.human", "reedrl.interfaces")
+UPPER_LAYERS = ("reedrl.runs", "reedrl.sweeps", "reedrl.reports", "reedrl.experiments", "reedrl.human", "reedrl.interfaces")
 
 
 @cache

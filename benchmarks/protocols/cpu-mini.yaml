@@ -1,7 +1,7 @@
 # cpu-mini: a scaled-down version of the paper's walker-walk protocol that completes on a
 # 2-core CPU in about four to five hours (resumable: re-running the sweep skips finished runs and
 # resumes interrupted ones; --only pebble-rune runs one method). Every reduction from the paper is stated beside its value;
-# everything not listed is the paper preset (src/reedrl/experiments/presets.py).
+# everything not listed is the paper preset (src/reedrl/runs/presets.py).
 #
 #   reedrl sweep benchmarks/protocols/cpu-mini.yaml            # ~4-5 h on 2 cores: 2 runs at a time, 1 thread each
 #   reedrl report runs/cpu-mini --out benchmarks/results/cpu-mini

@@ -1,7 +1,7 @@
 # The paper's protocol at full scale (for GPUs and clusters): Table 1's grid (state
 # observations, oracle labeller, disagreement sampling, 10 seeds) and the labeller comparison
 # (Fig. 4: quadruped-walk, oracle/mistake/noisy/equal, 50/500/1000 queries). Every setting is
-# the paper preset (src/reedrl/experiments/presets.py cites each value). The paper's own
+# the paper preset (src/reedrl/runs/presets.py cites each value). The paper's own
 # numbers for Table 1 are in paper-table1.csv beside this file.
 #
 #   reedrl sweep benchmarks/protocols/paper.yaml --backend ray --address auto

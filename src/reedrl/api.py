@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from reedrl.errors import ConfigError, RunDirectoryError
-from reedrl.experiments.config import RunConfig
+from reedrl.runs.config import RunConfig
+from reedrl.runs.files import CONFIG_FILE, EVAL_FILE, SUMMARY_FILE
 
 __all__ = ["LearnedRewardFunction", "Run", "configure", "load_reward", "resume", "train"]
 
@@ -75,8 +76,8 @@ def configure(
     ``overrides`` are dotted config keys (``{"sac.actor_lr": 1e-3}``), applied last.
     """
     from reedrl.envs.pixels import default_gl_backend
-    from reedrl.experiments.presets import resolve_config
-    from reedrl.experiments.run import check_components
+    from reedrl.runs.presets import resolve_config
+    from reedrl.runs.train import check_components
 
     unknown = sorted(set(options) - set(OPTION_KEYS))
     if unknown:
@@ -121,8 +122,8 @@ def train(
     ``options`` as in :func:`configure` (``feedback=100, steps=20_000, teacher="mistake"``).
     The run directory is ``out/name`` (default ``TASK-ALGO-sSEED``), as the CLI's.
     """
-    from reedrl.experiments.run import new_run
-    from reedrl.experiments.run import train as train_run
+    from reedrl.runs.train import new_run
+    from reedrl.runs.train import train as train_run
 
     config = configure(task, algo=algo, aux=aux, profile=profile, seed=seed, overrides=overrides, **options)
     run_dir = new_run(config, Path(out), name)
@@ -134,9 +135,9 @@ def resume(path: str | Path, *, progress: bool = False, accept_label_loss: bool 
     """Resume the run in ``path`` from its last checkpoint to the end (``reedrl train --resume``);
     a finished run is returned as it is."""
     from reedrl.envs.pixels import default_gl_backend
-    from reedrl.experiments.run import check_components
-    from reedrl.experiments.run import train as train_run
-    from reedrl.experiments.rundir import RunDirectory
+    from reedrl.runs.rundir import RunDirectory
+    from reedrl.runs.train import check_components
+    from reedrl.runs.train import train as train_run
 
     run_dir = RunDirectory.open(Path(path))
     run = Run(run_dir.path)
@@ -158,31 +159,31 @@ class Run:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "path", Path(self.path))
-        if not (self.path / "config.json").is_file():
+        if not (self.path / CONFIG_FILE).is_file():
             raise RunDirectoryError(f"{self.path}: not a reedrl run directory (no config.json)")
 
     @property
     def config(self) -> RunConfig:
         """The resolved config the run was trained with (``config.json``)."""
-        return RunConfig.from_dict(json.loads((self.path / "config.json").read_text())["config"])
+        return RunConfig.from_dict(json.loads((self.path / CONFIG_FILE).read_text())["config"])
 
     @property
     def finished(self) -> bool:
         """Whether the run trained to its last step (``summary.json`` exists)."""
-        return (self.path / "summary.json").is_file()
+        return (self.path / SUMMARY_FILE).is_file()
 
     @property
     def summary(self) -> dict[str, Any]:
         """``summary.json``: final evaluation return, feedback used, reward accuracy, times, ..."""
         if not self.finished:
             raise RunDirectoryError(f"{self.path}: the run has not finished (no summary.json); resume it")
-        return json.loads((self.path / "summary.json").read_text())
+        return json.loads((self.path / SUMMARY_FILE).read_text())
 
     @property
     def evaluations(self) -> list[dict[str, float]]:
         """Every evaluation, oldest first: ``eval.csv``'s rows (``step``, ``eval_return``,
         ``eval_return_std``, ``success_rate``, ``feedback_used``, ``reward_accuracy``, ...)."""
-        path = self.path / "eval.csv"
+        path = self.path / EVAL_FILE
         if not path.is_file():
             return []
         with open(path, newline="") as f:
@@ -246,7 +247,7 @@ class LearnedRewardFunction:
 def load_reward(run_dir: str | Path, device: str = "cpu") -> LearnedRewardFunction:
     """The learned reward of a PEBBLE or PrefPPO run: its final model, or for a run still
     training, its latest checkpoint's. One-line errors for a run that learned none."""
-    from reedrl.experiments.reward_reuse import load_reward_model
+    from reedrl.runs.reward_reuse import load_reward_model
     from reedrl.utils.device import resolve_device
 
     run = Run(Path(run_dir))

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from reedrl.envs import make_env
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.run import new_run, train
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.train import new_run, train
 
 
 def random_policy_return(episodes: int = 20) -> float:

@@ -1,8 +1,8 @@
 """The loop's events: SAC metrics reach the callback on the logging schedule only."""
 
 from reedrl.algorithms.pebble import LoopState, PebbleLoop
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.run import build_components, new_run
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.train import build_components, new_run
 
 
 def test_update_metrics_are_computed_and_emitted_every_n_steps(tmp_path):

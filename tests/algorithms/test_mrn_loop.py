@@ -15,9 +15,9 @@ from reedrl.algorithms.preference import PreferenceLearner
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.data.transitions import TransitionBatch
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.run import new_run, train
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble, RewardModelConfig
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.train import new_run, train
 from reedrl.teachers.synthetic import SyntheticTeacher
 
 OBS, ACT, L = 3, 2, 4

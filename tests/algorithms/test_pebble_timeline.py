@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from reedrl.algorithms.pebble import LoopState, PebbleLoop
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.run import build_components, new_run
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.train import build_components, new_run
 
 STEPS = 2100  # toy: 500 seed steps, 500 unsupervised, sessions at 1000, 1500, 2000
 TERMINATE_AT = 1234  # a step at which the wrapped env reports a termination (the toy only truncates)

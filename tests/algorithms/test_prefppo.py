@@ -17,8 +17,8 @@ import torch
 from reedrl.agents import PPOAgent
 from reedrl.algorithms.prefppo import PrefPPOLoop, PrefPPOState
 from reedrl.data.preferences import PreferenceDataset
-from reedrl.experiments.presets import feedback_schedule, resolve_config
-from reedrl.experiments.run import build_ppo_components, new_run, resolve_vector_env
+from reedrl.runs.presets import feedback_schedule, resolve_config
+from reedrl.runs.train import build_ppo_components, new_run, resolve_vector_env
 from tests.conftest import kill_once_labelled, run_cli, start_cli
 
 TOY = {"threads": 1, "eval_episodes": 2, "eval_every": 4000}

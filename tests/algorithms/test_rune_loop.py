@@ -10,11 +10,11 @@ import torch
 
 from reedrl.algorithms.pebble import LoopState, PebbleLoop
 from reedrl.data.replay import ReplayBuffer
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.run import build_components, new_run, train
-from reedrl.experiments.rundir import RunDirectory
 from reedrl.rewards import RewardEnsemble
 from reedrl.rewards.rune import RuneBonus
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.rundir import RunDirectory
+from reedrl.runs.train import build_components, new_run, train
 from tests.algorithms.test_resume import eval_rows
 
 

@@ -11,11 +11,11 @@ from reedrl import registry
 from reedrl.algorithms.pebble import LoopState
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.run import build_components, new_run, train
 from reedrl.human.config import HUMAN_TEACHER
 from reedrl.queries import make_sampler
 from reedrl.rewards.trainers import SURFRewardTrainer
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.train import build_components, new_run, train
 from reedrl.teachers import TEACHER_PRESETS
 
 

@@ -7,7 +7,7 @@ import pytest
 from reedrl.envs import canonical_task_name, make_env
 from reedrl.envs.gym_tasks import GENERIC_EPISODE_LENGTH
 from reedrl.errors import ConfigError, UnknownNameError
-from reedrl.experiments.presets import GENERIC_PRESET_SUITE, SUITE_DEFAULTS, resolve_config
+from reedrl.runs.presets import GENERIC_PRESET_SUITE, SUITE_DEFAULTS, resolve_config
 
 
 class DictObsEnv(gym.Env):

@@ -5,8 +5,8 @@ import pytest
 
 from reedrl.algorithms.config import PebbleConfig
 from reedrl.errors import BudgetWarning, ConfigError, UnknownNameError
-from reedrl.experiments.config import RunConfig, parse_override
-from reedrl.experiments.presets import (
+from reedrl.runs.config import RunConfig, parse_override
+from reedrl.runs.presets import (
     QUERIES_PER_SESSION,
     TASK_PRESETS,
     resolve_config,

@@ -5,8 +5,8 @@ import warnings
 import pytest
 
 from reedrl.errors import BudgetWarning
-from reedrl.experiments.presets import feedback_schedule, resolve_config
-from reedrl.experiments.run import check_components
+from reedrl.runs.presets import feedback_schedule, resolve_config
+from reedrl.runs.train import check_components
 
 
 @pytest.mark.parametrize("algo", ["pebble", "prefppo"])

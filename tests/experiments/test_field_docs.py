@@ -4,8 +4,8 @@ show that docstring as their help (issue 27, item 5)."""
 import dataclasses
 import typing
 
-from reedrl.experiments.config import RunConfig, field_docstring
 from reedrl.interfaces.cli import _parser
+from reedrl.runs.config import RunConfig, field_docstring
 
 
 def leaf_keys(cls=RunConfig, prefix=""):

@@ -4,8 +4,8 @@ restated default and fails here. Citations of defaults live on the fields' docst
 
 import itertools
 
-from reedrl.experiments.config import RunConfig
-from reedrl.experiments.presets import TASK_PRESETS, preset_layers
+from reedrl.runs.config import RunConfig
+from reedrl.runs.presets import TASK_PRESETS, preset_layers
 
 TASKS = [*TASK_PRESETS, "toy/point-reach", "dmc/cartpole-swingup", "metaworld/reach-v3", "gym/Hopper-v5", "gym/Pendulum-v1"]
 CONTEXTS = list(itertools.product(

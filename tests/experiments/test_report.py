@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from reedrl.errors import ConfigError, ReportError, RunDirectoryError, UnknownNameError
-from reedrl.experiments import report_stats
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.report import (
+from reedrl.reports import stats as report_stats
+from reedrl.reports.render import to_latex, to_markdown, write_report
+from reedrl.reports.report import (
     build_report,
     discover_runs,
     format_feedback,
@@ -20,7 +20,7 @@ from reedrl.experiments.report import (
     probe_variance,
     standardised_probe_variance,
 )
-from reedrl.experiments.report_render import to_latex, to_markdown, write_report
+from reedrl.runs.presets import resolve_config
 from tests.conftest import run_cli
 
 STEPS = [10_000, 20_000, 30_000]

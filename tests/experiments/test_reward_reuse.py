@@ -10,10 +10,10 @@ import torch
 
 from reedrl.data.replay import ReplayBuffer
 from reedrl.errors import ConfigError, RunDirectoryError
-from reedrl.experiments.presets import resolve_config
-from reedrl.experiments.reward_reuse import REWARD_MODEL_FILE, load_frozen_reward
-from reedrl.experiments.run import check_components, new_run, train
-from reedrl.experiments.rundir import RunDirectory
+from reedrl.runs.presets import resolve_config
+from reedrl.runs.reward_reuse import REWARD_MODEL_FILE, load_frozen_reward
+from reedrl.runs.rundir import RunDirectory
+from reedrl.runs.train import check_components, new_run, train
 from tests.algorithms.test_learning import random_policy_return
 
 TASK = "toy/point-reach"

@@ -7,9 +7,10 @@ import pytest
 import yaml
 
 from reedrl.errors import BudgetWarning, ConfigError, RunDirectoryError
-from reedrl.experiments.config import parse_override
-from reedrl.experiments.rundir import RunDirectory
-from reedrl.experiments.sweep import (
+from reedrl.interfaces.cli import main
+from reedrl.runs.config import parse_override
+from reedrl.runs.rundir import RunDirectory
+from reedrl.sweeps.spec import (
     SweepSpec,
     describe_estimate,
     estimate_compute,
@@ -18,7 +19,6 @@ from reedrl.experiments.sweep import (
     recorded_run_time,
     run_state,
 )
-from reedrl.interfaces.cli import main
 
 SPEC = {
     "name": "cpu-mini",

@@ -17,18 +17,18 @@ import pytest
 import yaml
 
 from reedrl.errors import ConfigError
-from reedrl.experiments.config import parse_override
-from reedrl.experiments.rundir import RunDirectory
-from reedrl.experiments.sweep import SweepSpec, expand
-from reedrl.experiments.sweep_backends import (
+from reedrl.interfaces.cli import main
+from reedrl.runs.config import parse_override
+from reedrl.runs.rundir import RunDirectory
+from reedrl.sweeps.backends import (
     RunJob,
     execute_run,
     last_error_line,
     log_locked,
     make_backend,
 )
-from reedrl.experiments.sweep_runner import LiveSummary
-from reedrl.interfaces.cli import main
+from reedrl.sweeps.runner import LiveSummary
+from reedrl.sweeps.spec import SweepSpec, expand
 from tests.conftest import TINY, cli_env, run_cli
 
 

@@ -22,7 +22,7 @@ OLD_COMMIT = "637eda5"
 # The old code's own RunDirectory, killed with SIGKILL once the checkpoint of REEDRL_DIE_AT is on disk.
 _DIE_AFTER_CHECKPOINT = """
 import os, signal, sys
-from reedrl.experiments.rundir import RunDirectory
+from reedrl.experiments.rundir import RunDirectory  # the old code's path
 original = RunDirectory.save_checkpoint
 def save_then_die(self, step, state, buffer):
     folder = original(self, step, state, buffer)

@@ -72,9 +72,9 @@ def test_the_equal_threshold_and_a_left_bias_are_found() -> None:
 
 def test_teacher_fit_from_the_cli_on_a_labelled_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from reedrl.data.preferences import PreferenceDataset
-    from reedrl.experiments.config import RunConfig
-    from reedrl.experiments.rundir import RunDirectory
     from reedrl.interfaces.cli import main
+    from reedrl.runs.config import RunConfig
+    from reedrl.runs.rundir import RunDirectory
     from tests.human.helpers import LENGTH, make_store, oracle_choice
 
     config = RunConfig(task="toy/point-reach", steps=1000)

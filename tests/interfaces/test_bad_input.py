@@ -133,7 +133,7 @@ def test_lost_labels_are_given_up_only_when_asked_and_the_damaged_log_is_kept(tm
 def test_a_set_up_failure_leaves_no_run_behind_and_the_same_name_trains_after(tmp_path):
     failing = (
         "import sys\n"
-        "import reedrl.experiments.run as run\n"
+        "import reedrl.runs.train as run\n"
         "from reedrl.errors import ConfigError\n"
         "def fail(*args, **kwargs):\n"
         "    raise ConfigError('set-up failed')\n"

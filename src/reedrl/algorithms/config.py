@@ -97,7 +97,7 @@ class PrefPPOConfig:
     each stepping a shard of the envs; the same episodes as ``sync``) or ``auto`` (the default:
     ``sharded`` for a DMC or MetaWorld task when the run has 2 or more torch threads and needs no
     simulator states (``pebble.teacher=human``, ``human.record``), else ``sync``; see
-    :func:`reedrl.experiments.run.resolve_vector_env`). The whole PPO loop on walker at 2
+    :func:`reedrl.runs.train.resolve_vector_env`). The whole PPO loop on walker at 2
     threads ran at 1.45x Stable-Baselines3's with ``sharded`` (README, PrefPPO speed); a run
     given one thread (a sweep's) keeps to one core with ``sync``."""
     env_workers: int = 2

@@ -1,7 +1,7 @@
 """What every training loop (PEBBLE/SAC, PrefPPO/PPO) shares: the part of its schedule that
 is the run's length, checkpoints and evaluations, and the counters saved in its checkpoints.
 
-The loops never see the run config: ``reedrl.experiments.run`` builds each loop's schedule
+The loops never see the run config: ``reedrl.runs.train`` builds each loop's schedule
 (:class:`reedrl.algorithms.pebble.PebbleSchedule`, :class:`reedrl.algorithms.prefppo.PPOSchedule`)
 from it, as imitation's trainers receive their parts rather than how they were configured.
 """

@@ -17,7 +17,7 @@ loop asks of them:
 - :meth:`~PreferenceLearner.state_dict` / :meth:`~PreferenceLearner.load_state_dict`: its part
   of a checkpoint, under the keys checkpoints have always had.
 
-How the parts were configured is ``reedrl.experiments.run``'s business (it builds the learner,
+How the parts were configured is ``reedrl.runs.train``'s business (it builds the learner,
 the human teacher included); the learner knows its parts only through their interfaces.
 """
 

@@ -13,7 +13,6 @@ import numpy as np
 
 from reedrl.algorithms.hooks import LoopHook, SessionContext
 
-PROBE_FILE = "reward_probe.csv"
 """One row per reward update: ``step``, ``session``, ``r0000``, ``r0001``, ..."""
 
 

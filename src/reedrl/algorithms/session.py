@@ -68,7 +68,7 @@ def uninformative_labels(labels: np.ndarray, session: int) -> str | None:
 @dataclass(frozen=True)
 class FeedbackSchedule:
     """When feedback sessions run and what each asks (``pebble.*``, resolved for the loop by
-    ``reedrl.experiments.run``)."""
+    ``reedrl.runs.train``)."""
 
     feedback: int
     """Total query budget (skipped queries count against it)."""

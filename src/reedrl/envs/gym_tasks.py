@@ -16,7 +16,7 @@ is adapted to what every reedrl env is (:class:`GymTask`):
 - ``seed`` seeds the first reset and the action space; every later reset is seeded by the
   loops, so runs are deterministic when the env is.
 
-These suites get the generic presets (``reedrl.experiments.presets.GENERIC_PRESET_SUITE``).
+These suites get the generic presets (``reedrl.runs.presets.GENERIC_PRESET_SUITE``).
 """
 
 from __future__ import annotations

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from reedrl.human.store import LabelStore
+from reedrl.runs.files import EPISODES_FILE
 
 GAMMAS = (1.0, 0.99, 0.98, 0.95, 0.9, 0.85, 0.8, 0.7)
 BETAS = tuple(float(b) for b in np.logspace(-2, 2.5, 28))
@@ -149,7 +150,7 @@ def _threshold(values: np.ndarray, positive: np.ndarray) -> float:
 
 def run_margin(run_dir: Path, segment_length: int, episode_length: int) -> float | None:
     """B-Pref's margin from the run's mean training episode return (``episodes.csv``)."""
-    path = Path(run_dir) / "episodes.csv"
+    path = Path(run_dir) / EPISODES_FILE
     if not path.is_file():
         return None
     with open(path, newline="") as f:

@@ -41,7 +41,7 @@ class QueryRecorder(LoopHook):
 
     @classmethod
     def for_run(cls, config: Any, run_dir: Path, window: int = 0) -> QueryRecorder:
-        """The recorder of a run (``config``: its :class:`~reedrl.experiments.config.RunConfig`)."""
+        """The recorder of a run (``config``: its :class:`~reedrl.runs.config.RunConfig`)."""
         from reedrl.envs import make_env
 
         env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)

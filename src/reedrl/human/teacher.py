@@ -138,7 +138,7 @@ class HumanTeacher:
 
     @classmethod
     def for_run(cls, config: Any, run_dir: Path, log: Log = _stderr) -> HumanTeacher:
-        """The teacher of a run (``config``: its :class:`~reedrl.experiments.config.RunConfig`)."""
+        """The teacher of a run (``config``: its :class:`~reedrl.runs.config.RunConfig`)."""
         from reedrl.envs import make_env
 
         env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)

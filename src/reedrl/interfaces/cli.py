@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from reedrl.errors import ProfileNote, ReedrlError, RunDirectoryError, RunWarning
+from reedrl.runs.files import SUMMARY_FILE
 
 EXIT_USAGE = 2
 EXIT_IO = 1
@@ -41,8 +42,8 @@ def _method_help(kind: str, default: str, lead: str = "") -> str:
 
 
 def _field_help(key: str, note: str = "") -> str:
-    """A flag's help: the docstring of the config field it sets (reedrl.experiments.config)."""
-    from reedrl.experiments.config import field_docstring
+    """A flag's help: the docstring of the config field it sets (reedrl.runs.config)."""
+    from reedrl.runs.config import field_docstring
 
     text = f"{field_docstring(key)} [{key}{'; ' + note if note else ''}]"
     return text.replace("%", "%%")
@@ -134,15 +135,15 @@ def _parser() -> argparse.ArgumentParser:
 def _train(args: argparse.Namespace) -> int:
     from reedrl.api import OPTION_KEYS, configure
     from reedrl.envs.pixels import default_gl_backend
-    from reedrl.experiments.config import parse_override
-    from reedrl.experiments.run import check_components, new_run, train
-    from reedrl.experiments.rundir import RunDirectory
+    from reedrl.runs.config import parse_override
+    from reedrl.runs.rundir import RunDirectory
+    from reedrl.runs.train import check_components, new_run, train
 
     if args.resume:
         if args.task:
             raise ReedrlError("give either TASK or --resume RUN_DIR, not both")
         run_dir = RunDirectory.open(Path(args.resume))
-        if (run_dir.path / "summary.json").is_file():
+        if (run_dir.path / SUMMARY_FILE).is_file():
             print(f"run {run_dir.path} has already finished; results in {run_dir.path}")
             return 0
         if run_dir.config.renders_frames:
@@ -189,7 +190,7 @@ def _report(path: Path, summary: dict[str, Any]) -> None:
 
 def _tasks() -> int:
     from reedrl.envs import list_tasks
-    from reedrl.experiments.presets import PROFILES, QUERIES_PER_SESSION, TASK_PRESETS
+    from reedrl.runs.presets import PROFILES, QUERIES_PER_SESSION, TASK_PRESETS
 
     print("Tasks with paper presets:")
     for name, preset in TASK_PRESETS.items():
@@ -209,7 +210,7 @@ def _preferences(args: argparse.Namespace) -> int:
     import numpy as np
 
     from reedrl.data.preferences import PreferenceDataset
-    from reedrl.experiments.rundir import RunDirectory
+    from reedrl.runs.rundir import RunDirectory
 
     run_dir = RunDirectory.open(Path(args.run_dir))
     if not run_dir.preferences_path.is_file():
@@ -236,8 +237,8 @@ def _preferences(args: argparse.Namespace) -> int:
 
 
 def _report_runs(args: argparse.Namespace) -> int:
-    from reedrl.experiments.report import build_report
-    from reedrl.experiments.report_render import write_report
+    from reedrl.reports.render import write_report
+    from reedrl.reports.report import build_report
 
     if len(args.runs_dir) > 1 and not args.out:
         raise ReedrlError(f"report: --out is required with several RUNS ({len(args.runs_dir)} given)")
@@ -299,7 +300,7 @@ def _main(args: argparse.Namespace) -> int:
             return label_command(Path(args.run_dir), args.host, args.port, args.token, args.relabel,
                                  Path(args.export) if args.export else None)
         if args.command == "sweep":
-            from reedrl.experiments.sweep_runner import sweep_command
+            from reedrl.sweeps.runner import sweep_command
 
             return sweep_command(
                 args.spec, out=args.out, backend=args.backend, address=args.address, workers=args.workers,

@@ -16,11 +16,9 @@ from typing import Any
 import torch
 
 from reedrl.errors import ConfigError, RunDirectoryError
-from reedrl.experiments.config import RunConfig
 from reedrl.rewards import RewardEnsemble
-
-REWARD_MODEL_FILE = "reward_model.pt"
-REWARD_SOURCE_FILE = "reward_source.json"
+from reedrl.runs.config import RunConfig
+from reedrl.runs.files import CONFIG_FILE, REWARD_MODEL_FILE, REWARD_SOURCE_FILE
 
 
 def save_reward_model(run_path: Path, model: RewardEnsemble) -> Path:
@@ -38,7 +36,7 @@ def save_reward_model(run_path: Path, model: RewardEnsemble) -> Path:
 def source_config(source: Path) -> dict[str, Any]:
     """The ``config.json`` of a run whose reward can be reused; clear errors otherwise."""
     source = Path(source)
-    config_path = source / "config.json"
+    config_path = source / CONFIG_FILE
     if not config_path.is_file():
         raise RunDirectoryError(f"reward_from={source}: not a reedrl run directory (no config.json)")
     meta = json.loads(config_path.read_text())
@@ -83,7 +81,7 @@ def load_reward_model(
 
     ``frame_shape`` is needed for a reward that observes pixels."""
     run_path = Path(run_path)
-    meta = json.loads((run_path / "config.json").read_text())
+    meta = json.loads((run_path / CONFIG_FILE).read_text())
     source = RunConfig.from_dict(meta["config"])
     if source.reward.obs == "pixels" and frame_shape is None:
         raise ConfigError(f"{run_path}: its reward observes pixels (reward.obs=pixels); it scores frames, not states")
@@ -103,7 +101,7 @@ def load_reward_model(
 def _checkpointed_reward(run_path: Path, config: RunConfig, device: torch.device) -> tuple[int, int, dict[str, Any]]:
     """(obs_dim, act_dim, state_dict) of the reward model in the run's latest checkpoint."""
     from reedrl.envs import make_env
-    from reedrl.experiments.rundir import RunDirectory
+    from reedrl.runs.rundir import RunDirectory
 
     checkpoint = RunDirectory(run_path, config).latest_checkpoint()
     if checkpoint is None:

@@ -26,7 +26,7 @@ from typing import Any
 
 from reedrl.envs import canonical_task_name
 from reedrl.errors import BudgetWarning, ConfigError, ProfileNote, UnknownNameError
-from reedrl.experiments.config import RunConfig, nested_update
+from reedrl.runs.config import RunConfig, nested_update
 
 # Feedback budget -> queries per session M (Paper T4). Keys are total queries.
 QUERIES_PER_SESSION: dict[str, dict[int, int]] = {

@@ -1,7 +1,7 @@
 """The report's figures (matplotlib, Agg backend): learning curves, reward stability, reuse,
 the rliable statistics and performance profiles.
 
-Each ``plot_*`` function takes a :class:`reedrl.experiments.report.Report` and a path stem and
+Each ``plot_*`` function takes a :class:`reedrl.reports.report.Report` and a path stem and
 writes ``STEM.png`` and ``STEM.pdf``; it returns the paths written. The numbers come from the
 report's pure functions, so the figures show exactly what the tables are computed from.
 """
@@ -18,7 +18,7 @@ matplotlib.use("Agg")  # files only, never a display (servers, CI)
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend choice)
 import numpy as np  # noqa: E402
 
-from reedrl.experiments.report import (  # noqa: E402
+from reedrl.reports.report import (  # noqa: E402
     STABILITY_METRICS,
     Cell,
     Curve,

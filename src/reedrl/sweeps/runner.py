@@ -20,7 +20,16 @@ from pathlib import Path
 from typing import TextIO
 
 from reedrl.errors import ConfigError, RunDirectoryError
-from reedrl.experiments.sweep import (
+from reedrl.sweeps.backends import (
+    BACKENDS,
+    Backend,
+    RunJob,
+    RunOutcome,
+    local_workers,
+    log_locked,
+    make_backend,
+)
+from reedrl.sweeps.spec import (
     LOG_DIR,
     SUMMARY_FILE,
     SweepRun,
@@ -32,15 +41,6 @@ from reedrl.experiments.sweep import (
     python_command,
     run_state,
     sweep_out,
-)
-from reedrl.experiments.sweep_backends import (
-    BACKENDS,
-    Backend,
-    RunJob,
-    RunOutcome,
-    local_workers,
-    log_locked,
-    make_backend,
 )
 
 EXIT_FAILED = 1

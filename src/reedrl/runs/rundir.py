@@ -29,13 +29,21 @@ import torch
 
 from reedrl import __version__
 from reedrl.errors import ReedrlError, RunDirectoryError
-from reedrl.experiments.config import RunConfig
+from reedrl.runs.config import RunConfig
+from reedrl.runs.files import (
+    CHECKPOINT_PREFIX,
+    CHECKPOINTS_DIR,
+    CONFIG_FILE,
+    HUMAN_DIR,
+    LATEST_FILE,
+    PREFERENCES_FILE,
+    SITTINGS_FILE,
+    SUMMARY_FILE,
+    TENSORBOARD_DIR,
+)
 from reedrl.utils.machine import describe_machine
 
-CONFIG_FILE = "config.json"
-SITTINGS_FILE = "sittings.jsonl"
 MARKER_KEY = "reedrl_run"
-CHECKPOINT_PREFIX = "ckpt-"
 
 
 def git_commit() -> str | None:
@@ -92,7 +100,7 @@ class RunDirectory:
         """Whether ``path`` is a run folder that holds nothing paid for: a config, perhaps logs and
         TensorBoard events, but no checkpoint, no preference log and no summary."""
         names = {p.name for p in Path(path).iterdir()}
-        return CONFIG_FILE in names and not names & {"checkpoints", "preferences.log", "summary.json", "human"}
+        return CONFIG_FILE in names and not names & {CHECKPOINTS_DIR, PREFERENCES_FILE, SUMMARY_FILE, HUMAN_DIR}
 
     @classmethod
     def open(cls, path: Path) -> RunDirectory:
@@ -117,19 +125,19 @@ class RunDirectory:
     # ------------------------------------------------------------------ paths
     @property
     def preferences_path(self) -> Path:
-        return self.path / "preferences.log"
+        return self.path / PREFERENCES_FILE
 
     @property
     def checkpoint_root(self) -> Path:
-        return self.path / "checkpoints"
+        return self.path / CHECKPOINTS_DIR
 
     @property
     def tensorboard_dir(self) -> Path:
-        return self.path / "tb"
+        return self.path / TENSORBOARD_DIR
 
     # ------------------------------------------------------------------ checkpoints
     def latest_checkpoint(self) -> Path | None:
-        pointer = self.checkpoint_root / "LATEST"
+        pointer = self.checkpoint_root / LATEST_FILE
         if not pointer.is_file():
             return None
         folder = self.checkpoint_root / pointer.read_text().strip()
@@ -141,7 +149,7 @@ class RunDirectory:
         """The step of the newest checkpoint LATEST names (``ckpt-<step>``), 0 if there is none;
         read from the name alone, without loading or checking the checkpoint."""
         try:
-            name = (self.checkpoint_root / "LATEST").read_text().strip()
+            name = (self.checkpoint_root / LATEST_FILE).read_text().strip()
         except OSError:
             return 0
         prefix, _, step = name.partition(CHECKPOINT_PREFIX)
@@ -156,7 +164,7 @@ class RunDirectory:
         """
         root = self.checkpoint_root
         root.mkdir(exist_ok=True)
-        pointer = root / "LATEST"
+        pointer = root / LATEST_FILE
         previous = root / pointer.read_text().strip() / "buffer" if pointer.is_file() else None
         name = f"{CHECKPOINT_PREFIX}{step:09d}"
         folder = root / name
@@ -171,7 +179,7 @@ class RunDirectory:
                     os.fsync(f.fileno())
         shutil.rmtree(folder, ignore_errors=True)
         os.replace(staging, folder)
-        _fsync_write(root / "LATEST", name)
+        _fsync_write(root / LATEST_FILE, name)
         for old in root.iterdir():
             if old.is_dir() and old.name != name:
                 shutil.rmtree(old, ignore_errors=True)
@@ -223,4 +231,4 @@ class RunDirectory:
         return read_sittings(self.path)
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        _fsync_write(self.path / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
+        _fsync_write(self.path / SUMMARY_FILE, json.dumps(summary, indent=2, sort_keys=True))

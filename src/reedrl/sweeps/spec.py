@@ -66,14 +66,15 @@ import yaml
 from reedrl import registry
 from reedrl.envs import canonical_task_name
 from reedrl.errors import ConfigError, ReedrlError, RunDirectoryError
-from reedrl.experiments.config import (
+from reedrl.runs.config import (
     FREE_MAPPINGS,
     PREFERENCE_ALGORITHMS,
     RunConfig,
     parse_override,
 )
-from reedrl.experiments.presets import PROFILES, resolve_config
-from reedrl.experiments.rundir import CONFIG_FILE, RunDirectory
+from reedrl.runs.files import SUMMARY_FILE
+from reedrl.runs.presets import PROFILES, resolve_config
+from reedrl.runs.rundir import CONFIG_FILE, RunDirectory
 
 SPEC_KEYS = ("name", "out", "profile", "base", "methods", "grid")
 METHOD_KEYS = ("algo", "aux", "reward_net", "overrides", "reward_from")
@@ -85,7 +86,6 @@ SWEEP_KEYS = ("task", "algo", "aux", "seed", "label", "threads", "reward_from")
 """Config keys the sweep itself sets; base and method overrides may not."""
 LOG_DIR = ".sweep-logs"
 """Folder under OUT with one log per run (stdout and stderr of every attempt, appended)."""
-SUMMARY_FILE = "summary.json"
 RUN_STATES = ("done", "resumable", "new")
 
 _NAME_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+=-]*$")
@@ -333,7 +333,7 @@ def _build_run(
 
 def _check_components(config: RunConfig, checked: set[str]) -> None:
     """Names the components reject (teacher, sampler, device), once per distinct setting."""
-    from reedrl.experiments.run import check_components
+    from reedrl.runs.train import check_components
 
     # reward_from names a run that may not exist yet; train checks it when the run starts.
     config = dataclasses.replace(config, reward_from=None)

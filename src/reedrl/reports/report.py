@@ -1,8 +1,8 @@
 """``reedrl report RUNS_DIR``: find finished runs, group them and build the paper's tables.
 
 Everything here is pure (files in, tables out) so it can be tested on synthetic run
-directories; :mod:`reedrl.experiments.report_render` writes the tables (Markdown, CSV, LaTeX)
-and ``report.md``, :mod:`reedrl.experiments.report_figures` the matplotlib figures.
+directories; :mod:`reedrl.reports.render` writes the tables (Markdown, CSV, LaTeX)
+and ``report.md``, :mod:`reedrl.reports.figures` the matplotlib figures.
 
 * Discovery: every folder under RUNS_DIR holding a reedrl ``config.json`` is a run. Runs are
   read from the raw config dict (not :class:`RunConfig`), so runs written by older or newer
@@ -28,7 +28,7 @@ and ``report.md``, :mod:`reedrl.experiments.report_figures` the matplotlib figur
   measures stand beside it: the same variance after standardising each update's predictions
   (:func:`standardised_probe_variance`) and the rank correlation of consecutive updates'
   predictions (:func:`probe_rank_correlation`).
-* Aggregates (rliable, :mod:`reedrl.experiments.report_stats`): per condition and method, the
+* Aggregates (rliable, :mod:`reedrl.reports.stats`): per condition and method, the
   IQM and mean of the per-run normalised returns with 95% stratified bootstrap intervals, the
   performance profile, and the probability of improvement over the condition's PEBBLE (over
   its PrefPPO for PrefPPO's methods).
@@ -53,16 +53,13 @@ import numpy as np
 
 from reedrl import registry
 from reedrl.errors import ConfigError, ReportError, RunDirectoryError, UnknownNameError
-from reedrl.experiments import report_stats
-from reedrl.experiments.report_stats import Interval, Profile
 from reedrl.metrics import normalized_return
+from reedrl.reports import stats as report_stats
+from reedrl.reports.stats import Interval, Profile
+from reedrl.runs.files import CONFIG_FILE, EVAL_FILE, PROBE_FILE, SUMMARY_FILE
+from reedrl.runs.files import REWARD_SOURCE_FILE as SOURCE_FILE
 
-CONFIG_FILE = "config.json"  # as reedrl.experiments.rundir (not imported: it pulls in torch)
 MARKER_KEY = "reedrl_run"
-EVAL_FILE = "eval.csv"
-SUMMARY_FILE = "summary.json"
-PROBE_FILE = "reward_probe.csv"  # written by reedrl.algorithms.probe
-SOURCE_FILE = "reward_source.json"  # reward-reuse runs: the source run's config.json content
 
 SD_DDOF = 1
 """Standard deviations over seeds are sample s.d. (ddof=1): the seeds are a sample of runs."""

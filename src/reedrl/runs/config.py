@@ -64,7 +64,7 @@ class RunConfig:
     """Keyword arguments of ``gymnasium.make`` (``gym/<id>`` tasks) or of the factory
     (``module:callable`` tasks), e.g. ``--set env_kwargs.terminate_when_unhealthy=false``. The
     presets set ``terminate_when_unhealthy: false`` for gymnasium's MuJoCo locomotion tasks
-    (``reedrl.experiments.presets.GYM_TASK_PRESETS``); other suites take none."""
+    (``reedrl.runs.presets.GYM_TASK_PRESETS``); other suites take none."""
     eval_every: int = 10_000
     """Evaluate every this many steps (SPEC.md / B-Pref: 10k)."""
     eval_episodes: int = 10

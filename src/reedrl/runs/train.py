@@ -39,7 +39,7 @@ from reedrl.algorithms.prefppo import (
     PrefPPOLoop,
     PrefPPOState,
 )
-from reedrl.algorithms.probe import PROBE_FILE, RewardProbe
+from reedrl.algorithms.probe import RewardProbe
 from reedrl.algorithms.session import FeedbackSchedule, uninformative_labels
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
@@ -48,20 +48,21 @@ from reedrl.envs import pixels as pixel_envs
 from reedrl.envs.mujoco_view import require_mujoco_env
 from reedrl.envs.sharded import ShardedVectorEnv
 from reedrl.errors import ConfigError, RunDirectoryError, RunWarning, UnknownNameError
-from reedrl.experiments.config import RunConfig
-from reedrl.experiments.logger import RunLogger
-from reedrl.experiments.presets import feedback_schedule
-from reedrl.experiments.reward_reuse import (
+from reedrl.human.config import HUMAN_TEACHER
+from reedrl.queries import make_sampler
+from reedrl.rewards import RewardEnsemble
+from reedrl.rewards.trainers import make_reward_trainer
+from reedrl.runs.config import RunConfig
+from reedrl.runs.files import EPISODES_FILE, EVAL_FILE, PROBE_FILE, SESSIONS_FILE
+from reedrl.runs.logger import RunLogger
+from reedrl.runs.presets import feedback_schedule
+from reedrl.runs.reward_reuse import (
     check_reward_source,
     load_frozen_reward,
     save_reward_model,
     write_reward_source,
 )
-from reedrl.experiments.rundir import RunDirectory
-from reedrl.human.config import HUMAN_TEACHER
-from reedrl.queries import make_sampler
-from reedrl.rewards import RewardEnsemble
-from reedrl.rewards.trainers import make_reward_trainer
+from reedrl.runs.rundir import RunDirectory
 from reedrl.teachers.base import Teacher
 from reedrl.utils.device import resolve_device
 from reedrl.utils.rng import derive_seed, numpy_generator, torch_generator
@@ -106,7 +107,7 @@ def ppo_schedule(config: RunConfig) -> PPOSchedule:
 
 def session_schedule(config: RunConfig) -> FeedbackSchedule:
     """When the loop of ``config`` holds its feedback sessions and what each asks
-    (:func:`~reedrl.experiments.presets.feedback_schedule`: PrefPPO's at rollout boundaries)."""
+    (:func:`~reedrl.runs.presets.feedback_schedule`: PrefPPO's at rollout boundaries)."""
     pebble = config.pebble
     first, every = feedback_schedule(config)
     return FeedbackSchedule(
@@ -441,11 +442,11 @@ def train(
                 raise RunDirectoryError(
                     f"cannot resume {run_dir.path}: checkpoint {checkpoint} is unreadable ({_one_line(exc)})"
                 ) from None
-        for filename in ("eval.csv", "episodes.csv"):
+        for filename in (EVAL_FILE, EPISODES_FILE):
             run_dir.truncate_csv(filename, state.step)
         # The sessions the checkpoint holds keep their rows; a session at the checkpoint's step
         # runs again only if it came after the checkpoint (PEBBLE's; PrefPPO's comes before).
-        for filename in ("sessions.csv", PROBE_FILE):
+        for filename in (SESSIONS_FILE, PROBE_FILE):
             run_dir.truncate_csv(filename, sessions=state.sessions)
 
     sitting = run_dir.record_sitting(state.step, resume)
@@ -463,11 +464,11 @@ def train(
         elif event == "update":  # the loop emits it every UPDATE_LOG_EVERY steps
             logger.scalars({k: float(v) for k, v in data.items()}, s.step)
         elif event == "episode":
-            logger.row("episodes.csv", {"step": s.step, "episode": s.episode, "return": data["episode_return"], "success": data["episode_success"]})
+            logger.row(EPISODES_FILE, {"step": s.step, "episode": s.episode, "return": data["episode_return"], "success": data["episode_success"]})
             logger.scalars({"train/episode_return": data["episode_return"]}, s.step)
         elif event == "session":
             logger.scalars(data, s.step)
-            logger.row("sessions.csv", {"step": s.step, "session": s.sessions - 1, **data})  # 0-based, as the preference log
+            logger.row(SESSIONS_FILE, {"step": s.step, "session": s.sessions - 1, **data})  # 0-based, as the preference log
             if probe is not None and probe.latest is not None:
                 logger.row(PROBE_FILE, probe.row(s.step, s.sessions - 1))
             assert learner is not None
@@ -486,7 +487,7 @@ def train(
                 "reward_accuracy": s.reward_accuracy,
                 "wall_time": s.wall_time,
             }
-            logger.row("eval.csv", row)
+            logger.row(EVAL_FILE, row)
             logger.scalars({"eval/return": row["eval_return"], "eval/success_rate": row["success_rate"]}, s.step)
             bar.update(s, force=True)
         elif event == "checkpoint":

@@ -1,5 +1,5 @@
-"""Writing a :class:`~reedrl.experiments.report.Report`: its tables as Markdown, CSV and LaTeX,
-the figures (:mod:`reedrl.experiments.report_figures`) and ``report.md``, which collects them."""
+"""Writing a :class:`~reedrl.reports.report.Report`: its tables as Markdown, CSV and LaTeX,
+the figures (:mod:`reedrl.reports.figures`) and ``report.md``, which collects them."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from reedrl.errors import ReportError
-from reedrl.experiments.report import (
+from reedrl.reports.report import (
     MISSING_REFERENCE_PREFIX,
     PPO_REFERENCE_METHOD,
     Aggregates,
@@ -233,7 +233,7 @@ def _reference_lines(title: str, references: dict, missing: list[str]) -> list[s
 
 def aggregate_lines(aggregates: Aggregates, figures: dict[str, list[Path]], prefppo: Collection[str] = ()) -> list[str]:
     """``report.md``'s section of the rliable statistics: both tables, the profiles' figure.
-    ``prefppo``: PrefPPO's methods (:func:`~reedrl.experiments.report.prefppo_methods`), whose
+    ``prefppo``: PrefPPO's methods (:func:`~reedrl.reports.report.prefppo_methods`), whose
     baseline is PrefPPO."""
     lines = ["## Aggregate statistics (rliable)", "", aggregates.estimates.caption, "", to_markdown(aggregates.estimates),
              "Seeds per cell:", "", to_markdown(aggregates.estimates, counts=True)]
@@ -314,7 +314,7 @@ def write_report(report: Report, out: Path, figures: bool = True) -> list[Path]:
         written.append(out / "performance_profiles.csv")
         figure_paths["performance_profiles"] = [out / "performance_profiles.csv"]
     if figures:
-        from reedrl.experiments import report_figures
+        from reedrl.reports import figures as report_figures
 
         figure_paths["learning_curves"] = report_figures.plot_learning_curves(report, out / "learning_curves")
         if report.stability is not None:

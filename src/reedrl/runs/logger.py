@@ -7,6 +7,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from reedrl.runs.files import TENSORBOARD_DIR
+
 
 class RunLogger:
     """Components return metric dicts with namespaced keys (``train/``, ``reward/``, ...); the
@@ -18,7 +20,7 @@ class RunLogger:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._writer = SummaryWriter(str(directory / "tb"), purge_step=purge_step)
+            self._writer = SummaryWriter(str(directory / TENSORBOARD_DIR), purge_step=purge_step)
         self._csv_fields: dict[str, list[str]] = {}
 
     def scalars(self, metrics: dict[str, float], step: int) -> None:

@@ -38,8 +38,8 @@ from pathlib import Path
 from typing import IO, Protocol
 
 from reedrl.errors import ConfigError
-from reedrl.experiments.rundir import CONFIG_FILE
-from reedrl.experiments.sweep import SUMMARY_FILE
+from reedrl.runs.rundir import CONFIG_FILE
+from reedrl.sweeps.spec import SUMMARY_FILE
 
 BACKENDS = ("local", "ray")
 LOCK_POLL_S = 0.5
