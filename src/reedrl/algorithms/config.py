@@ -39,7 +39,9 @@ class PebbleConfig:
     reset_updates: int = 100
     """Extra SAC updates right after the critic reset (B-Pref ``reset_update``)."""
     recent_episodes: int = 100
-    """Segments are drawn from this many most recent episodes (B-Pref keeps the last 100)."""
+    """Segments are drawn from this many most recent episodes (B-Pref's PEBBLE keeps the last
+    100); 0: every stored episode (B-Pref's PrefPPO, whose ``add_data_batch`` never trims;
+    ``--profile bpref --algo prefppo`` sets it)."""
     reference_episodes: int = 10
     """The teacher's adaptive thresholds use the mean return of this many last episodes (B-Pref)."""
     reward_probe_size: int = 512
@@ -52,7 +54,7 @@ class PebbleConfig:
         for name in ("feedback", "queries_per_session", "session_every", "segment_length", "candidate_multiplier"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"pebble.{name} must be positive, got {getattr(self, name)}")
-        for name in ("num_seed_steps", "num_unsup_steps", "reset_updates", "reward_probe_size"):
+        for name in ("num_seed_steps", "num_unsup_steps", "reset_updates", "reward_probe_size", "recent_episodes"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"pebble.{name} must be >= 0, got {getattr(self, name)}")
         if self.feedback < self.queries_per_session:
@@ -85,6 +87,14 @@ class PrefPPOConfig:
     relabel_rollout: bool = False
     """Relabel a rollout with the newest r_hat before GAE when a session ran after it was
     collected (ours; B-Pref keeps the r_hat of collection and never relabels)."""
+    sessions_at_episode_ends: bool = False
+    """B-Pref's session timing (``--profile bpref`` sets it): after the first, a session is
+    considered only after a rollout in which some env ended an episode, once K steps have passed
+    since the previous session (B-Pref's collect_rollouts learns the reward inside ``if num_dones
+    > 0`` when ``num_interactions >= thres_interaction``, and resets the count). False (ours):
+    session i at the first rollout boundary at or after ``first + i K``. With DMC's 1000-step
+    episodes and 32 envs of 500-step rollouts an env ends an episode every 32k steps, so the
+    paper's K of 24k for cheetah becomes 32k."""
     normalize_obs: bool = True
     """Running mean/std normalisation of the policy's observations (B-Pref ``VecNormalize``,
     ``norm_reward=False``); the reward model and the stored segments keep raw observations."""

@@ -74,18 +74,21 @@ class PreferenceLearner:
         self.session = FeedbackSession(schedule, reward_model, reward_trainer, teacher, sampler, preferences, self.hooks, rngs)
 
     # ------------------------------------------------------------------ sessions
-    def session_due(self, state: LoopState) -> bool:
+    def session_due(self, state: LoopState, last_session_step: int | None = None) -> bool:
         """Whether a session is due at ``state.step``: the first once ``first_session_step`` is
         reached, session i at ``first_session_step + i * session_every``, while feedback remains.
+        With ``last_session_step`` (B-Pref's PrefPPO timing, ``prefppo.sessions_at_episode_ends``)
+        a later session is due once ``session_every`` steps have passed since that step.
 
         A loop asks at every point it can hold a session, PEBBLE at every step, PrefPPO at every
         rollout boundary; its ``session_every`` is a whole number of those (PrefPPO's K is
         rounded up to whole rollouts), so each session falls on one."""
         schedule = self.schedule
-        return (
-            state.feedback_used < schedule.feedback
-            and state.step >= schedule.first_session_step + state.sessions * schedule.session_every
-        )
+        if state.feedback_used >= schedule.feedback:
+            return False
+        if last_session_step is not None and state.sessions > 0:
+            return state.step - last_session_step >= schedule.session_every
+        return state.step >= schedule.first_session_step + state.sessions * schedule.session_every
 
     def run_session(self, state: LoopState, buffer: ReplayBuffer) -> dict[str, float]:
         """One feedback session on ``buffer`` (:meth:`FeedbackSession.run`; the first, with

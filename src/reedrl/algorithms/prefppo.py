@@ -71,6 +71,9 @@ class PPOSchedule(LoopSchedule):
     relabel_rollout: bool
     """Rescore a rollout with the newest r_hat when a session ran after it was collected
     (``prefppo.relabel_rollout``)."""
+    sessions_at_episode_ends: bool = False
+    """B-Pref's timing (``prefppo.sessions_at_episode_ends``): a session after the first only
+    after a rollout in which some env ended an episode, K after the previous session."""
 
 
 @dataclass
@@ -188,7 +191,7 @@ class PrefPPOLoop:
                 self.emit("checkpoint", s, {})
             unsupervised = learner is not None and s.sessions == 0
             rollout, obs, clean = self._collect(obs, horizon, unsupervised)
-            if learner is not None and not unsupervised and learner.session_due(s):
+            if learner is not None and not unsupervised and self._session_due(rollout):
                 self._feedback_session()
                 if schedule.relabel_rollout:
                     rollout["rewards"] = self._score(rollout["raw_obs"], rollout["actions"])
@@ -318,6 +321,17 @@ class PrefPPOLoop:
         assert learner is not None
         flat_obs, flat_act = obs.reshape(-1, obs.shape[-1]), actions.reshape(-1, actions.shape[-1])
         return learner.training_reward(flat_obs, flat_act, self.state.step).reshape(obs.shape[:-1])
+
+    def _session_due(self, rollout: dict[str, np.ndarray]) -> bool:
+        """Whether a session (after the first) is due after ``rollout``: the learner's schedule,
+        or with ``sessions_at_episode_ends`` B-Pref's rule (some env ended an episode in the
+        rollout, K steps since the last session)."""
+        learner, s = self.parts.learner, self.state
+        assert learner is not None
+        if not self.schedule.sessions_at_episode_ends:
+            return learner.session_due(s)
+        ended = bool((rollout["terminated"] | rollout["truncated"]).any())
+        return ended and learner.session_due(s, last_session_step=s.last_session_step)
 
     def _feedback_session(self) -> None:
         s, learner = self.state, self.parts.learner

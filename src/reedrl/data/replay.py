@@ -206,12 +206,14 @@ class ReplayBuffer:
     def sample_segments(
         self, count: int, length: int, rng: np.random.Generator, recent_episodes: int = 100
     ) -> Segments:
-        """``count`` segments of ``length`` steps from the last ``recent_episodes`` complete episodes.
+        """``count`` segments of ``length`` steps from the last ``recent_episodes`` complete
+        episodes (0: every complete episode stored).
 
         Episode uniform, start offset uniform in ``[0, T - length]`` (SPEC.md: no clamping to the
         episode end, which would over-sample ends as the ml-reed fork does).
         """
-        episodes = [e for e in self._episodes[-recent_episodes:] if e[1] >= length]
+        stored = self._episodes[-recent_episodes:] if recent_episodes > 0 else self._episodes
+        episodes = [e for e in stored if e[1] >= length]
         if not episodes:
             raise RuntimeError(f"no complete episode of at least {length} steps in the buffer")
         table = np.asarray(episodes, dtype=np.int64)

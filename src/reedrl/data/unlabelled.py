@@ -28,9 +28,10 @@ class UnlabelledPool:
     """
 
     def __init__(self, capacity: int, stored_length: int, recent_episodes: int = 100) -> None:
-        for name, value in (("capacity", capacity), ("stored_length", stored_length), ("recent_episodes", recent_episodes)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"UnlabelledPool: {name} must be a positive integer, got {value!r}")
+        for name, value, least in (("capacity", capacity, 1), ("stored_length", stored_length, 1),
+                                   ("recent_episodes", recent_episodes, 0)):  # 0: every stored episode
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+                raise ConfigError(f"UnlabelledPool: {name} must be an integer >= {least}, got {value!r}")
         self.capacity, self.stored_length, self.recent_episodes = int(capacity), int(stored_length), int(recent_episodes)
         self.starts = np.zeros((0, 2), dtype=np.int64)
 

@@ -214,17 +214,42 @@ RUNE_PPO_PRESET: dict[str, Any] = {"rune.beta0": 0.01, "rune.decay": 0.0}
 
 # Profile ``bpref``: B-Pref's own PrefPPO settings (its run_PrefPPO.sh scripts and argparse
 # defaults, BASELINES.md section 3) for ``algo=ppo|prefppo``; SAC runs are unaffected.
+_BPREF_LOOP = {
+    # [BPref] on_policy_with_reward_algorithm.py: every episode is kept as a query candidate
+    # (reward_model.add_data_batch never trims, where PEBBLE's add_data keeps max_size = 100);
+    "pebble.recent_episodes": 0,
+    # the teacher's margin is the mean return of SB3's ep_info_buffer, its last 100 episodes
+    # (learn_reward: avg_train_true_return);
+    "pebble.reference_episodes": 100,
+    # learn_reward runs inside `if num_dones > 0`, K counted from the last session;
+    "prefppo.sessions_at_episode_ends": True,
+    # B-Pref's SB3 (0.x) bootstraps nothing at a time limit: its dones are terminal.
+    "ppo.truncation_as_terminal": True,
+    # reward training: re_update epochs with its 0.97 early stop (learn_reward) is
+    # RewardModelConfig's stop_accuracy; --re-batch 128 is train_PrefPPO.py's default.
+}
 BPREF_PPO_PRESETS: dict[str, dict[str, Any]] = {
     # As PPO_PRESETS where B-Pref agrees (lr 5e-5 DMC / 3e-4 MetaWorld, GAE 0.92, MetaWorld batch
     # 128); gSDE's sample frequency 4 is PPOConfig's default.
     "dmc": {"steps": 4_000_000, "ppo.clip_range": 0.4, "ppo.clip_decay": True,
             "ppo.batch_size": 64, "ppo.use_sde": True,
-            "prefppo.num_envs": 32, "reward.lr": 3e-4, "reward.batch_size": 128, "reward.max_epochs": 100},
+            "prefppo.num_envs": 32, "reward.lr": 3e-4, "reward.batch_size": 128,
+            "reward.max_epochs": 100,  # train_PrefPPO.py --re-update 100 (its DMC scripts keep it)
+            **_BPREF_LOOP},
     "metaworld": {"steps": 3_000_000, "ppo.clip_range": 0.4, "ppo.clip_decay": True, "ppo.use_sde": True,
-                  "prefppo.num_envs": 16, "reward.batch_size": 128, "reward.max_epochs": 50},
+                  "prefppo.num_envs": 16, "reward.batch_size": 128,
+                  "reward.max_epochs": 50,  # the MetaWorld run_PrefPPO.sh scripts: --re-update 50
+                  **_BPREF_LOOP},
     "toy": {},
     "dmc/quadruped-walk": {"ppo.batch_size": 128, "ppo.gae_lambda": 0.9, "prefppo.num_envs": 16},
     "metaworld/sweep-into-v3": {"ppo.batch_size": 256, "prefppo.num_envs": 32},
+}
+
+BPREF_PPO_BASELINE_PRESETS: dict[str, dict[str, Any]] = {
+    # ``--profile bpref --algo ppo``: B-Pref's PPO baseline scripts where they differ from its
+    # PrefPPO ones (walker's run_ppo.sh is BPREF_PPO_PRESETS["dmc"]).
+    "metaworld/button-press-v3": {"steps": 4_000_000, "prefppo.num_envs": 8},  # scripts/button_press/run_ppo.sh
+    "metaworld/sweep-into-v3": {"steps": 4_000_000, "ppo.learning_rate": 3e-5},  # scripts/sweep_into/run_ppo.sh
 }
 
 PROFILES: dict[str, dict[str, Any]] = {
@@ -308,6 +333,8 @@ def preset_layers(
         if profile == "bpref":
             rows += [(f"BPREF_PPO_PRESETS[{suite}]", BPREF_PPO_PRESETS[suite]),
                      (f"BPREF_PPO_PRESETS[{name}]", BPREF_PPO_PRESETS.get(name, {}))]
+            if algo == "ppo":
+                rows.append((f"BPREF_PPO_BASELINE_PRESETS[{name}]", BPREF_PPO_BASELINE_PRESETS.get(name, {})))
         if profile == "demo":
             rows.append(("DEMO_PPO_PROFILE", DEMO_PPO_PROFILE))
         if algo == "prefppo":

@@ -102,6 +102,7 @@ def ppo_schedule(config: RunConfig) -> PPOSchedule:
         epochs=config.ppo.n_epochs,
         unsupervised_epochs=config.ppo.unsuper_n_epochs,
         relabel_rollout=config.prefppo.relabel_rollout,
+        sessions_at_episode_ends=config.prefppo.sessions_at_episode_ends,
     )
 
 
