@@ -97,7 +97,15 @@ class PrefPPOConfig:
     paper's K of 24k for cheetah becomes 32k."""
     normalize_obs: bool = True
     """Running mean/std normalisation of the policy's observations (B-Pref ``VecNormalize``,
-    ``norm_reward=False``); the reward model and the stored segments keep raw observations."""
+    ``norm_reward=False``); the reward model and the stored segments keep raw observations
+    unless ``reward_normalized_obs``."""
+    reward_normalized_obs: bool = False
+    """The reward model scores, and the query segments and REED store, the policy's normalised
+    observations, each with the statistics of its own step (B-Pref: ``r_hat_batch`` and
+    ``add_data_batch`` get ``self._last_obs`` of its ``VecNormalize``; ``--profile bpref`` sets
+    it). False (ours, BASELINES.md section 3): raw observations, which keep one meaning for the
+    whole run; the state-entropy reward of the unsupervised phase is on raw states either way
+    (B-Pref: ``get_original_obs``)."""
     clip_obs: float = 10.0
     """Normalised observations are clipped to +-clip_obs (SB3 ``VecNormalize`` default)."""
     vector_env: str = "auto"

@@ -71,6 +71,9 @@ class PPOSchedule(LoopSchedule):
     relabel_rollout: bool
     """Rescore a rollout with the newest r_hat when a session ran after it was collected
     (``prefppo.relabel_rollout``)."""
+    reward_normalized_obs: bool = False
+    """The reward model and the stored segments see the policy's normalised observations
+    (``prefppo.reward_normalized_obs``, B-Pref's), not raw ones."""
     sessions_at_episode_ends: bool = False
     """B-Pref's timing (``prefppo.sessions_at_episode_ends``): a session after the first only
     after a rollout in which some env ended an episode, K after the previous session."""
@@ -194,7 +197,8 @@ class PrefPPOLoop:
             if learner is not None and not unsupervised and self._session_due(rollout):
                 self._feedback_session()
                 if schedule.relabel_rollout:
-                    rollout["rewards"] = self._score(rollout["raw_obs"], rollout["actions"])
+                    seen = rollout["obs"] if schedule.reward_normalized_obs else rollout["raw_obs"]
+                    rollout["rewards"] = self._score(seen, rollout["actions"])
             advantages, returns = p.agent.compute_gae(
                 rollout["rewards"], rollout["values"], rollout["next_values"], rollout["terminated"], rollout["truncated"]
             )
@@ -270,6 +274,7 @@ class PrefPPOLoop:
         p, s, learner = self.parts, self.state, self.parts.learner
         n = obs.shape[0]
         clean = False
+        normalized = self.schedule.reward_normalized_obs
         for t in range(horizon):
             p.obs_normalizer.update(obs)
             policy_obs = p.obs_normalizer(obs)
@@ -281,14 +286,16 @@ class PrefPPOLoop:
             if unsupervised:
                 rewards = self._entropy_reward(obs)
             elif learner is not None:
-                rewards = self._score(obs, step.actions)
+                rewards = self._score(policy_obs if normalized else obs, step.actions)
             else:
                 rewards = np.asarray(true_rewards, np.float32)
             out["obs"][t], out["raw_obs"][t], out["raw_actions"][t], out["actions"][t] = policy_obs, obs, step.raw_actions, step.actions
             out["log_probs"][t], out["values"][t], out["rewards"][t] = step.log_probs, step.values, rewards
             out["terminated"][t], out["truncated"][t] = terminated, truncated
             done = terminated | truncated
-            self.staging.add(obs, step.actions, rewards, true_rewards, next_obs, terminated, done, sim_states=sim_states)
+            # The transition store (query segments, REED) keeps what the reward model sees.
+            stored, stored_next = (policy_obs, p.obs_normalizer(next_obs)) if normalized else (obs, next_obs)
+            self.staging.add(stored, step.actions, rewards, true_rewards, stored_next, terminated, done, sim_states=sim_states)
             # The value of each step's true next state: a truncation bootstraps from its final
             # observation (before the reset); the others are the next row's values (filled below).
             if truncated.any():

@@ -223,6 +223,8 @@ _BPREF_LOOP = {
     "pebble.reference_episodes": 100,
     # learn_reward runs inside `if num_dones > 0`, K counted from the last session;
     "prefppo.sessions_at_episode_ends": True,
+    # r_hat_batch and add_data_batch get the VecNormalize-d self._last_obs;
+    "prefppo.reward_normalized_obs": True,
     # B-Pref's SB3 (0.x) bootstraps nothing at a time limit: its dones are terminal.
     "ppo.truncation_as_terminal": True,
     # reward training: re_update epochs with its 0.97 early stop (learn_reward) is

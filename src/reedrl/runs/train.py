@@ -103,6 +103,7 @@ def ppo_schedule(config: RunConfig) -> PPOSchedule:
         unsupervised_epochs=config.ppo.unsuper_n_epochs,
         relabel_rollout=config.prefppo.relabel_rollout,
         sessions_at_episode_ends=config.prefppo.sessions_at_episode_ends,
+        reward_normalized_obs=config.prefppo.reward_normalized_obs,
     )
 
 
