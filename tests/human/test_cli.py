@@ -83,6 +83,31 @@ def test_reedrl_label_serves_a_runs_store_and_an_exposed_host_needs_its_token(tm
         kill(process)
 
 
+def test_an_exposed_label_servers_token_survives_a_restart_until_new_token(tmp_path: Path) -> None:
+    """Issue 30: ``reedrl label --host 0.0.0.0`` made a new token on every restart, logging
+    every labeller out; the run keeps one (RUN/human/token), replaced only by --new-token."""
+    make_store(tmp_path, queries=2).close()
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL="egl")
+
+    def printed_token(*extra: str) -> str:
+        port = free_port()
+        process = subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--host", "0.0.0.0",
+                                    "--port", str(port), *extra],
+                                   env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            wait_healthy(f"http://127.0.0.1:{port}", process)
+            return process.stdout.readline().strip().rsplit("?token=", 1)[1]
+        finally:
+            kill(process)
+
+    first = printed_token()
+    assert printed_token() == first  # a restart: the same token, the labellers' cookies still work
+    rotated = printed_token("--new-token")
+    assert rotated != first and printed_token() == rotated
+    assert (tmp_path / "human" / "token").read_text().strip() == rotated
+    assert (tmp_path / "human" / "token").stat().st_mode & 0o077 == 0  # owner-only
+
+
 def test_offline_relabelling_of_a_finished_store_is_exported_like_synthetic_labels(tmp_path: Path, capsys) -> None:
     from reedrl.human.server import open_run
     from reedrl.interfaces.cli import main

@@ -96,3 +96,41 @@ def test_teacher_fit_from_the_cli_on_a_labelled_store(tmp_path: Path, capsys: py
     assert exported["labellers"].tolist() == ["alice"] * 12
     assert (exported["answer_ms"] != exported["answer_ms"]).all()  # no timings given by this script: nan
     assert set(exported["first_shown_left"].tolist()) == {0, 1}
+
+
+def test_a_mistake_rate_has_a_bootstrap_interval_that_holds_the_true_rate() -> None:
+    """Issue 30: ``--teacher-fit`` with 95% bootstrap intervals; a mistake teacher's known rate
+    lies inside its interval, and fewer answers give a wider one."""
+    from reedrl.human.fit import bootstrap_intervals
+
+    many = simulated(TeacherConfig(eps_mistake=0.2), n=400, seed=1)
+    low, high = bootstrap_intervals(many, resamples=100, seed=0)["eps_mistake"]
+    assert low <= 0.2 <= high and high - low < 0.2
+    few = simulated(TeacherConfig(eps_mistake=0.2), n=40, seed=1)
+    few_low, few_high = bootstrap_intervals(few, resamples=100, seed=0)["eps_mistake"]
+    assert few_high - few_low > high - low
+    assert bootstrap_intervals(many, resamples=100, seed=0) == bootstrap_intervals(many, resamples=100, seed=0)
+
+
+def test_a_fit_from_fewer_than_twenty_answers_warns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from reedrl.data.preferences import PreferenceDataset
+    from reedrl.interfaces.cli import main
+    from reedrl.runs.config import RunConfig
+    from reedrl.runs.rundir import RunDirectory
+    from tests.human.helpers import LENGTH, make_store, oracle_choice
+
+    run_dir = RunDirectory.create(tmp_path / "run", RunConfig(task="toy/point-reach", steps=1000))
+    store = make_store(run_dir.path, queries=3)
+    while (shown := store.next_query("alice")) is not None:
+        store.answer(shown.query_id, "alice", oracle_choice(store, shown.query_id), f"client-{shown.query_id}-few")
+    log = PreferenceDataset.create(run_dir.preferences_path, 2, 2, LENGTH)
+    for query_id in store.answered():
+        pair, _ = store.pair(query_id)
+        log.append(pair, np.array([store.label(query_id)]), step=0, session=0, teacher="human")
+    log.close()
+    assert main(["preferences", str(run_dir.path), "--teacher-fit"]) == 0
+    captured = capsys.readouterr()
+    assert "warning: alice: a fit from 3 answers (fewer than 20) says little" in captured.err
+    assert "95% interval" in captured.out
+    fits = json.loads((run_dir.path / "human" / "teacher_fit.json").read_text())
+    assert set(fits[0]["intervals"]) == {"eps_mistake", "beta", "agreement_with_oracle"}

@@ -222,3 +222,21 @@ def test_an_exposed_host_needs_a_token_and_a_taken_port_is_one_clear_error(tmp_p
 
 def test_settings_default_to_loopback() -> None:
     assert ServerSettings().allowed_hosts[0] == "127.0.0.1"
+
+
+def test_the_origin_check_compares_scheme_host_and_port(tmp_path: Path) -> None:
+    """Issue 30: ``http://127.0.0.1:9999`` passed for a server on 127.0.0.1:8765."""
+    c, _ = client(tmp_path)
+    host = {"Host": "127.0.0.1:8765"}
+
+    def post(origin: str) -> int:
+        return c.post("/api/next", json={"labeller": "a"}, headers={**HEADERS, **host, "Origin": origin}).status_code
+
+    assert post("http://127.0.0.1:8765") == 200  # the page's own origin
+    assert post("http://127.0.0.1:9999") == 403  # another port: another site's page
+    assert post("https://127.0.0.1:8765") == 403  # another scheme
+    assert post("http://localhost:8765") == 403  # another host
+    assert post("null") == 403  # an opaque origin (a sandboxed frame, a file)
+    # a Host without a port is port 80 for http, and an Origin's default port is dropped
+    assert c.post("/api/next", json={"labeller": "a"}, headers={**HEADERS, "Host": "127.0.0.1", "Origin": "http://127.0.0.1"}).status_code == 200
+    assert c.post("/api/next", json={"labeller": "a"}, headers={**HEADERS, "Host": "127.0.0.1", "Origin": "http://127.0.0.1:8080"}).status_code == 403

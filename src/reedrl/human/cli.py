@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import secrets
 import sys
 from pathlib import Path
 from typing import Any
@@ -12,11 +11,13 @@ from reedrl.human.server import serve
 
 
 def label_command(run_dir: Path, host: str, port: int, token: str | None, relabel: bool = False,
-                  export: Path | None = None) -> int:
+                  export: Path | None = None, new_token: bool = False) -> int:
     """``reedrl label RUN_DIR``: a labelling server on a running or finished run's store, in
     the foreground (Ctrl-C stops it; answers are durable as they are given). ``relabel``:
     first reopen every query for one more labeller; ``export``: write every answered query to
-    an ``.npz`` (as ``reedrl preferences --export``) instead of serving."""
+    an ``.npz`` (as ``reedrl preferences --export``) instead of serving. On a non-loopback host
+    without ``token`` the run's own token (``RUN/human/token``, the trainer's too) is used, so a
+    restart logs no labeller out; ``new_token`` replaces it first."""
     from reedrl.errors import RunDirectoryError
     from reedrl.human.export import export_store
     from reedrl.human.server import open_run
@@ -36,7 +37,9 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
         store.close()
     open_run(run_dir)[0].close()  # the run directory first: a folder that is not a run is not "port in use"
     if not token and not is_loopback(host):
-        token = secrets.token_urlsafe(24)
+        from reedrl.human.teacher import run_token
+
+        token = run_token(Path(run_dir) / "human" / "token", rotate=new_token)
 
     def announce(bound_host: str, bound_port: int) -> None:
         url = f"http://{bound_host}:{bound_port}/"
@@ -52,7 +55,7 @@ def teacher_fit_command(run_dir: Any) -> None:
     (also in ``RUN/human/teacher_fit.json``) and how to rerun with that synthetic teacher."""
     from reedrl.envs import make_env
     from reedrl.errors import RunDirectoryError
-    from reedrl.human.fit import fit_run
+    from reedrl.human.fit import MIN_FIT_ANSWERS, fit_run
 
     config = run_dir.config
     if not (run_dir.path / "human" / "labels.sqlite").is_file():
@@ -62,12 +65,19 @@ def teacher_fit_command(run_dir: Any) -> None:
         fits = fit_run(run_dir.path, config.pebble.segment_length, episode_length)
     except ValueError as exc:
         raise RunDirectoryError(str(exc)) from None
-    print("teacher fit (B-Pref scalars that best explain each labeller; beta inf = deterministic):")
-    print(f"  {'labeller':<16} {'answers':>7} {'beta':>7} {'eps_mistake':>11} {'gamma':>5} {'eps_equal':>9} "
-          f"{'left_bias':>9} {'left_share':>10} {'oracle_agree':>12}")
-    for fit in fits:
-        print(f"  {fit.labeller:<16} {fit.answers:>7} {fit.beta:>7.3g} {fit.eps_mistake:>11.3f} {fit.gamma:>5.2f} "
-              f"{fit.eps_equal:>9.3f} {fit.position_bias:>9.2f} {fit.left_share:>10.2f} {fit.agreement_with_oracle:>12.2f}")
-    overrides = ", ".join(f"{k}: {v}" for k, v in fits[-1].overrides().items())
+    print("teacher fit (B-Pref scalars that best explain each labeller; beta inf = deterministic;")
+    print("[low, high]: 95% bootstrap interval, 200 resamples of the labeller's answers):")
+    print(f"  {'labeller':<16} {'answers':>7} {'beta':>7} {'eps_mistake':>11} {'95% interval':>14} {'gamma':>5} "
+          f"{'eps_equal':>9} {'left_bias':>9} {'left_share':>10} {'oracle_agree':>12} {'95% interval':>14}")
+    for fit, intervals in fits:
+        mistake, agree = intervals["eps_mistake"], intervals["agreement_with_oracle"]
+        print(f"  {fit.labeller:<16} {fit.answers:>7} {fit.beta:>7.3g} {fit.eps_mistake:>11.3f} "
+              f"{f'[{mistake[0]:.2f}, {mistake[1]:.2f}]':>14} {fit.gamma:>5.2f} {fit.eps_equal:>9.3f} "
+              f"{fit.position_bias:>9.2f} {fit.left_share:>10.2f} {fit.agreement_with_oracle:>12.2f} "
+              f"{f'[{agree[0]:.2f}, {agree[1]:.2f}]':>14}")
+        if fit.answers < MIN_FIT_ANSWERS:
+            print(f"warning: {fit.labeller}: a fit from {fit.answers} answers (fewer than {MIN_FIT_ANSWERS}) says little; "
+                  "see its intervals", file=sys.stderr)
+    overrides = ", ".join(f"{k}: {v}" for k, v in fits[-1][0].overrides().items())
     print(f"rerun with the fitted synthetic teacher: --teacher oracle --set pebble.teacher_overrides='{{{overrides}}}'")
     print(f"written: {run_dir.path / 'human' / 'teacher_fit.json'}")

@@ -139,6 +139,37 @@ def fit_teacher(answers: list[dict[str, Any]], margin: float | None = None, labe
     )
 
 
+MIN_FIT_ANSWERS = 20
+"""Below this many answers a labeller's fit is printed with a warning: its intervals span most
+of the grid."""
+INTERVAL_FIELDS = ("eps_mistake", "beta", "agreement_with_oracle")
+"""The fitted values :func:`bootstrap_intervals` gives 95% intervals for."""
+
+
+def bootstrap_intervals(answers: list[dict[str, Any]], margin: float | None = None, resamples: int = 200,
+                        seed: int = 0) -> dict[str, tuple[float, float]]:
+    """95% percentile-bootstrap intervals of :data:`INTERVAL_FIELDS`: the fit repeated on
+    ``resamples`` resamples of the answers (with replacement, a seeded generator), the 2.5th
+    and 97.5th percentiles of each value (``beta`` may be ``inf``: deterministic)."""
+    rng = np.random.default_rng(seed)
+    values: dict[str, list[float]] = {name: [] for name in INTERVAL_FIELDS}
+    for _ in range(resamples):
+        sample = [answers[i] for i in rng.integers(0, len(answers), size=len(answers))]
+        fit = fit_teacher(sample, margin)
+        for name in INTERVAL_FIELDS:
+            values[name].append(getattr(fit, name))
+    out = {}
+    for name, found in values.items():
+        finite = np.asarray(found, np.float64)
+        finite = finite[~np.isnan(finite)]
+        if len(finite) == 0:
+            out[name] = (math.nan, math.nan)
+            continue
+        low, high = np.percentile(finite, [2.5, 97.5], method="lower"), np.percentile(finite, [2.5, 97.5], method="higher")
+        out[name] = (float(low[0]), float(high[1]))
+    return out
+
+
 def _threshold(values: np.ndarray, positive: np.ndarray) -> float:
     """The ``t`` for which ``values < t`` best matches ``positive`` (0 when none is positive)."""
     if not positive.any():
@@ -158,17 +189,21 @@ def run_margin(run_dir: Path, segment_length: int, episode_length: int) -> float
     return float(np.mean(returns)) * segment_length / episode_length if returns else None
 
 
-def fit_run(run_dir: Path, segment_length: int, episode_length: int) -> list[TeacherFit]:
-    """One fit per labeller, then one over everyone; written to ``RUN/human/teacher_fit.json``."""
+def fit_run(run_dir: Path, segment_length: int, episode_length: int,
+            resamples: int = 200) -> list[tuple[TeacherFit, dict[str, tuple[float, float]]]]:
+    """One fit per labeller, then one over everyone, each with its :func:`bootstrap_intervals`;
+    written to ``RUN/human/teacher_fit.json``."""
     store = LabelStore(Path(run_dir) / "human" / "labels.sqlite")
     rows = answers_with_rewards(store)
     if not rows:
         raise ValueError(f"{run_dir}: no human answers yet")
     margin = run_margin(run_dir, segment_length, episode_length)
     names = sorted({row["labeller"] for row in rows})
-    fits = [fit_teacher([r for r in rows if r["labeller"] == name], margin, name) for name in names]
+    groups = [(name, [r for r in rows if r["labeller"] == name]) for name in names]
     if len(names) > 1:
-        fits.append(fit_teacher(rows, margin, "all"))
+        groups.append(("all", rows))
+    fits = [(fit_teacher(group, margin, name), bootstrap_intervals(group, margin, resamples)) for name, group in groups]
     out = Path(run_dir) / "human" / "teacher_fit.json"
-    out.write_text(json.dumps([{**asdict(f), "overrides": f.overrides()} for f in fits], indent=2, default=str))
+    out.write_text(json.dumps([{**asdict(f), "overrides": f.overrides(), "intervals": intervals} for f, intervals in fits],
+                              indent=2, default=str))
     return fits

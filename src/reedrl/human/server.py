@@ -13,7 +13,8 @@ Routes (JSON unless said otherwise):
 
 Security (none of it optional): the server binds 127.0.0.1 unless told otherwise and refuses a
 non-loopback address without a token; the token is compared in constant time; the Host header
-must name an allowed host (DNS rebinding); a request with a foreign ``Origin`` or
+must name an allowed host (DNS rebinding); a request whose ``Origin`` is not the page's own
+(scheme, host and port) or
 ``Sec-Fetch-Site: cross-site`` is refused and no CORS header is ever sent; a POST must be JSON
 and carry ``X-Reedrl: 1`` (a cross-site form cannot set it); bodies are capped at
 :data:`MAX_BODY` bytes and validated (choices from a fixed set, bounded numbers, names by
@@ -127,6 +128,11 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
             return value[: value.find("]") + 1]
         return value.rsplit(":", 1)[0] if value.count(":") == 1 else value
 
+    def own_origin(request: Request) -> str:
+        """``scheme://host:port`` of the page this server served, from the request's Host."""
+        scheme = request.url.scheme
+        return _origin(f"{scheme}://{request.headers.get('host', '')}")
+
     def authorised(request: Request) -> bool:
         if token is None:
             return True
@@ -138,7 +144,8 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
         if host_of(request.headers.get("host", "")) not in allowed:
             return JSONResponse({"detail": "host not allowed"}, status_code=403)
         origin = request.headers.get("origin")
-        if origin is not None and host_of(origin.split("://", 1)[-1]) != host_of(request.headers.get("host", "")):
+        # Scheme, host and port (a page on another port of the same host is another site).
+        if origin is not None and _origin(origin) != own_origin(request):
             return JSONResponse({"detail": "cross-origin requests are refused"}, status_code=403)
         if request.headers.get("sec-fetch-site") == "cross-site":
             return JSONResponse({"detail": "cross-site requests are refused"}, status_code=403)
@@ -257,6 +264,26 @@ def open_run(run_dir: Path, lease_s: float | None = None) -> tuple[LabelStore, A
     clips = ClipCache(store, folder / "clips", renderer, fps)
     settings = ServerSettings(instruction=meta.get("instruction", ""), fps=fps, real_fps=meta.get("real_fps"))
     return store, clips, settings
+
+
+_DEFAULT_PORTS = {"http": "80", "https": "443"}
+
+
+def _origin(url: str) -> str:
+    """An origin ``scheme://host[:port]`` in one form: lower case, the scheme's default port
+    dropped; "" for an opaque one (``null``) or anything unparsable."""
+    scheme, sep, rest = url.strip().lower().partition("://")
+    if not sep or scheme not in _DEFAULT_PORTS or not rest or "/" in rest:
+        return ""
+    host, port = rest, ""
+    if rest.startswith("["):  # [v6]:port
+        end = rest.find("]")
+        host, port = rest[: end + 1], rest[end + 2:] if rest[end + 1: end + 2] == ":" else ""
+    elif rest.count(":") == 1:
+        host, port = rest.split(":")
+    if port == _DEFAULT_PORTS[scheme]:
+        port = ""
+    return f"{scheme}://{host}" + (f":{port}" if port else "")
 
 
 def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,

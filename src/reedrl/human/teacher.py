@@ -128,7 +128,7 @@ class HumanTeacher:
         self.config, self.run_dir, self.task = config, Path(run_dir), task
         self.segment_length, self.seed, self.log = segment_length, seed, log
         self.store = open_run_store(self.run_dir, config, task, seed, episode_length, fps_real, env_kwargs)
-        self.token = config.token or (None if is_loopback(config.host) else _run_token(self.run_dir / "human" / "token"))
+        self.token = config.token or (None if is_loopback(config.host) else run_token(self.run_dir / "human" / "token"))
         self.port = config.port or free_port(config.host)
         self._server: subprocess.Popen | None = None
         self._announced = False
@@ -288,9 +288,12 @@ class HumanTeacher:
                 self.log(f"or from your machine over SSH: ssh -L {self.port}:localhost:{self.port} THIS_HOST, then http://localhost:{self.port}/")
 
 
-def _run_token(path: Path) -> str:
-    """The run's generated token, kept (owner-only) so a resumed trainer's server accepts the
-    labellers' cookies; never written to the config or the logs but for the one URL line."""
+def run_token(path: Path, rotate: bool = False) -> str:
+    """The run's generated token, kept (owner-only) so a resumed trainer's server and
+    ``reedrl label`` accept the labellers' cookies; never written to the config or the logs but
+    for the one URL line. ``rotate``: replace it (``reedrl label --new-token``)."""
+    if rotate:
+        path.unlink(missing_ok=True)
     if path.is_file():
         return path.read_text().strip()
     token = secrets.token_urlsafe(24)

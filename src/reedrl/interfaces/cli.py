@@ -107,7 +107,8 @@ def _parser() -> argparse.ArgumentParser:
     label.add_argument("run_dir", help="a run directory trained with --teacher human")
     label.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; another address gets a token, generated and printed unless --token)")
     label.add_argument("--port", type=int, default=8765, help="TCP port (default 8765)")
-    label.add_argument("--token", help="access token (default: none on loopback, generated and printed otherwise)")
+    label.add_argument("--token", help="access token (default: none on loopback, otherwise the run's own, generated once and kept in RUN/human/token)")
+    label.add_argument("--new-token", action="store_true", help="replace the run's kept token (logs every labeller out)")
     label.add_argument("--relabel", action="store_true", help="offline relabelling: every query asks for one more labeller's answer")
     label.add_argument("--export", metavar="FILE.npz", help="write every answered query (as preferences --export) and exit")
 
@@ -298,7 +299,7 @@ def _main(args: argparse.Namespace) -> int:
             from reedrl.human.cli import label_command
 
             return label_command(Path(args.run_dir), args.host, args.port, args.token, args.relabel,
-                                 Path(args.export) if args.export else None)
+                                 Path(args.export) if args.export else None, new_token=args.new_token)
         if args.command == "sweep":
             from reedrl.sweeps.runner import sweep_command
 
