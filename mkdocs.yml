@@ -97,3 +97,4 @@ nav:
       - reedrl.envs: reference/envs.md
       - Configuration: reference/config.md
       - Method registry: reference/registry.md
+      - Loops and their parts: reference/loops.md

@@ -11,7 +11,7 @@ import torch
 from reedrl.agents import StateEntropyReward
 from reedrl.algorithms.loop import LoopState
 from reedrl.algorithms.preference import PreferenceLearner
-from reedrl.algorithms.session import FeedbackSchedule
+from reedrl.algorithms.session import FeedbackSchedule, FeedbackSession
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.queries import make_sampler
 from reedrl.rewards import PreferenceRewardTrainer, RewardEnsemble, RewardModelConfig
@@ -27,13 +27,13 @@ def make_learner(tmp_path, first: int = 100, every: int = 50, feedback: int = 30
                                 segment_length=5, recent_episodes=10, reference_episodes=2, reward_batch_size=None)
     config = RewardModelConfig(hidden_units=8, hidden_layers=1)
     model = RewardEnsemble(OBS, ACT, config, "cpu", torch.Generator().manual_seed(0))
-    return PreferenceLearner(
+    session = FeedbackSession(
         schedule, model, PreferenceRewardTrainer(model, config, np.random.default_rng(0)),
         make_teacher("oracle", segment_length=5, episode_length=20, seed=0), make_sampler("uniform"),
-        PreferenceDataset.create(tmp_path / "preferences.log", OBS, ACT, 5), StateEntropyReward(),
+        PreferenceDataset.create(tmp_path / "preferences.log", OBS, ACT, 5), [],
         {name: np.random.default_rng(i) for i, name in enumerate(("segments", "sampler", "hooks", "unlabelled"))},
-        bonus=bonus,
     )
+    return PreferenceLearner(session, StateEntropyReward(), bonus=bonus)
 
 
 def session_steps(learner: PreferenceLearner, check_every: int, steps: int, queries: int = 10) -> list[int]:

@@ -70,23 +70,30 @@ def test_the_equal_threshold_and_a_left_bias_are_found() -> None:
     assert plain.thres_equal < 1e-6 or math.isclose(plain.thres_equal, 0.0, abs_tol=1e-6)
 
 
-def test_teacher_fit_from_the_cli_on_a_labelled_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def write_labels_to_log(run_dir, store) -> None:
+    """The store's labels into the run's preference log, as the trainer would have appended them."""
     from reedrl.data.preferences import PreferenceDataset
+    from tests.human.helpers import LENGTH
+
+    log = PreferenceDataset.create(run_dir.preferences_path, 2, 2, LENGTH)
+    for query_id in store.answered():
+        pair, _ = store.pair(query_id)
+        log.append(pair, np.array([store.label(query_id)]), step=0, session=0, teacher="human")
+    log.close()
+
+
+def test_teacher_fit_from_the_cli_on_a_labelled_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from reedrl.interfaces.cli import main
     from reedrl.runs.config import RunConfig
     from reedrl.runs.rundir import RunDirectory
-    from tests.human.helpers import LENGTH, make_store, oracle_choice
+    from tests.human.helpers import make_store, oracle_choice
 
     config = RunConfig(task="toy/point-reach", steps=1000)
     run_dir = RunDirectory.create(tmp_path / "run", config)
     store = make_store(run_dir.path, queries=12)
     while (shown := store.next_query("alice")) is not None:
         store.answer(shown.query_id, "alice", oracle_choice(store, shown.query_id), f"client-{shown.query_id}-fit")
-    log = PreferenceDataset.create(run_dir.preferences_path, 2, 2, LENGTH)
-    for query_id in store.answered():
-        pair, _ = store.pair(query_id)
-        log.append(pair, np.array([store.label(query_id)]), step=0, session=0, teacher="human")
-    log.close()
+    write_labels_to_log(run_dir, store)
     assert main(["preferences", str(run_dir.path), "--teacher-fit", "--export", str(tmp_path / "labels.npz")]) == 0
     out = capsys.readouterr().out
     assert "alice" in out and "pebble.teacher_overrides=" in out
@@ -113,21 +120,16 @@ def test_a_mistake_rate_has_a_bootstrap_interval_that_holds_the_true_rate() -> N
 
 
 def test_a_fit_from_fewer_than_twenty_answers_warns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from reedrl.data.preferences import PreferenceDataset
     from reedrl.interfaces.cli import main
     from reedrl.runs.config import RunConfig
     from reedrl.runs.rundir import RunDirectory
-    from tests.human.helpers import LENGTH, make_store, oracle_choice
+    from tests.human.helpers import make_store, oracle_choice
 
     run_dir = RunDirectory.create(tmp_path / "run", RunConfig(task="toy/point-reach", steps=1000))
     store = make_store(run_dir.path, queries=3)
     while (shown := store.next_query("alice")) is not None:
         store.answer(shown.query_id, "alice", oracle_choice(store, shown.query_id), f"client-{shown.query_id}-few")
-    log = PreferenceDataset.create(run_dir.preferences_path, 2, 2, LENGTH)
-    for query_id in store.answered():
-        pair, _ = store.pair(query_id)
-        log.append(pair, np.array([store.label(query_id)]), step=0, session=0, teacher="human")
-    log.close()
+    write_labels_to_log(run_dir, store)
     assert main(["preferences", str(run_dir.path), "--teacher-fit"]) == 0
     captured = capsys.readouterr()
     assert "warning: alice: a fit from 3 answers (fewer than 20) says little" in captured.err

@@ -240,3 +240,12 @@ def test_the_origin_check_compares_scheme_host_and_port(tmp_path: Path) -> None:
     # a Host without a port is port 80 for http, and an Origin's default port is dropped
     assert c.post("/api/next", json={"labeller": "a"}, headers={**HEADERS, "Host": "127.0.0.1", "Origin": "http://127.0.0.1"}).status_code == 200
     assert c.post("/api/next", json={"labeller": "a"}, headers={**HEADERS, "Host": "127.0.0.1", "Origin": "http://127.0.0.1:8080"}).status_code == 403
+
+
+def test_the_favicon_is_served_without_the_token(tmp_path: Path) -> None:
+    """Issue 30: ``/favicon.ico`` was a 404 (a 401 behind a token), noise on every page load."""
+    c, _ = client(tmp_path, token=TOKEN)
+    response = c.get("/favicon.ico")
+    assert response.status_code == 200 and response.headers["content-type"].startswith("image/svg+xml")
+    assert response.text.startswith("<svg")
+    assert c.get("/api/state").status_code == 401  # everything else still needs it

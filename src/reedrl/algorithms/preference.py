@@ -24,7 +24,6 @@ the human teacher included); the learner knows its parts only through their inte
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -43,8 +42,10 @@ from reedrl.teachers.base import Teacher
 class PreferenceLearner:
     """The reward a loop learns from preferences, and the sessions that teach it.
 
-    ``rngs``: the loop's named generators; the session draws from ``segments``, ``sampler``,
-    ``hooks`` and ``unlabelled`` (the probe holds ``probe``). ``entropy``: the state-entropy
+    ``session``: the :class:`~reedrl.algorithms.session.FeedbackSession` over the reward model,
+    its trainer, the teacher, the sampler, the preference log, the hooks and the loop's named
+    generators (it draws from ``segments``, ``sampler``, ``hooks`` and ``unlabelled``); the
+    learner exposes those parts as attributes of its own. ``entropy``: the state-entropy
     reward an agent trains on until the first session (PEBBLE's unsupervised phase; PrefPPO's
     the same). ``bonus``: an exploration bonus on r_hat
     (:class:`~reedrl.algorithms.hooks.RewardBonus`: RUNE's ensemble std, or a plugin's), or None. ``relabel_chunk``:
@@ -52,26 +53,20 @@ class PreferenceLearner:
     """
 
     def __init__(
-        self,
-        schedule: FeedbackSchedule,
-        reward_model: RewardEnsemble,
-        reward_trainer: RewardTrainer,
-        teacher: Teacher,
-        sampler: QuerySampler,
-        preferences: PreferenceDataset,
-        entropy: StateEntropyReward,
-        rngs: dict[str, np.random.Generator],
-        hooks: Sequence[LoopHook] = (),
-        bonus: RewardBonus | None = None,
+        self, session: FeedbackSession, entropy: StateEntropyReward, bonus: RewardBonus | None = None,
         relabel_chunk: int = 65_536,
     ) -> None:
-        self.schedule, self.reward_model, self.reward_trainer = schedule, reward_model, reward_trainer
-        self.teacher, self.sampler, self.preferences = teacher, sampler, preferences
-        self.entropy, self.hooks, self.bonus, self.relabel_chunk = entropy, list(hooks), bonus, relabel_chunk
-        self.observes_frames = reward_model.observes_frames
-        """Whether r_hat is scored on uint8 frames rather than states (``reward.obs=pixels``);
-        a plain attribute, read by the loop at every step."""
-        self.session = FeedbackSession(schedule, reward_model, reward_trainer, teacher, sampler, preferences, self.hooks, rngs)
+        self.session, self.entropy, self.bonus, self.relabel_chunk = session, entropy, bonus, relabel_chunk
+        # The session's parts, as plain attributes (the loops read some at every step).
+        self.schedule: FeedbackSchedule = session.schedule
+        self.reward_model: RewardEnsemble = session.reward_model
+        self.reward_trainer: RewardTrainer = session.reward_trainer
+        self.teacher: Teacher = session.teacher
+        self.sampler: QuerySampler = session.sampler
+        self.preferences: PreferenceDataset = session.preferences
+        self.hooks: list[LoopHook] = session.hooks
+        self.observes_frames = self.reward_model.observes_frames
+        """Whether r_hat is scored on uint8 frames rather than states (``reward.obs=pixels``)."""
 
     # ------------------------------------------------------------------ sessions
     def session_due(self, state: LoopState, last_session_step: int | None = None) -> bool:

@@ -150,7 +150,7 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
         if request.headers.get("sec-fetch-site") == "cross-site":
             return JSONResponse({"detail": "cross-site requests are refused"}, status_code=403)
         path = request.url.path
-        if path not in ("/", "/api/health") and not authorised(request):
+        if path not in ("/", "/api/health", "/favicon.ico") and not authorised(request):
             return JSONResponse({"detail": "missing or wrong token"}, status_code=401)
         if request.method == "POST":
             length = request.headers.get("content-length")
@@ -171,6 +171,11 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
     @app.exception_handler(StoreError)
     async def store_error(request: Request, exc: StoreError) -> Any:
         return JSONResponse({"detail": str(exc)}, status_code=exc.status)
+
+    @app.get("/favicon.ico")
+    def favicon() -> Response:
+        # Browsers ask for it on every page; a 404 there is noise in the server's log.
+        return Response(FAVICON, media_type="image/svg+xml", headers={"Cache-Control": "max-age=86400"})
 
     @app.get("/")
     def index(request: Request) -> Any:
@@ -265,6 +270,10 @@ def open_run(run_dir: Path, lease_s: float | None = None) -> tuple[LabelStore, A
     settings = ServerSettings(instruction=meta.get("instruction", ""), fps=fps, real_fps=meta.get("real_fps"))
     return store, clips, settings
 
+
+FAVICON = ('<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 16 16"><rect width="7" height="12" x="0.5" y="2" '
+           'rx="1" fill="#4a7bd0"/><rect width="7" height="12" x="8.5" y="2" rx="1" fill="#d0844a"/></svg>')
+"""The page's icon: two clips side by side."""
 
 _DEFAULT_PORTS = {"http": "80", "https": "443"}
 

@@ -40,7 +40,7 @@ from reedrl.algorithms.prefppo import (
     PrefPPOState,
 )
 from reedrl.algorithms.probe import RewardProbe
-from reedrl.algorithms.session import FeedbackSchedule, uninformative_labels
+from reedrl.algorithms.session import FeedbackSchedule, FeedbackSession, uninformative_labels
 from reedrl.data.preferences import PreferenceDataset
 from reedrl.data.replay import ReplayBuffer
 from reedrl.envs import make_env
@@ -243,19 +243,11 @@ def build_preference_learner(
         from reedrl.human.record import QueryRecorder
 
         hooks.append(QueryRecorder.for_run(config, run_dir.path, window=reward_trainer.window))
-    return PreferenceLearner(
-        session_schedule(config),
-        reward_model,
-        reward_trainer,
-        _make_run_teacher(config, run_dir, episode_length),
-        make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier),
-        preferences,
-        entropy,
-        rngs,
-        hooks=hooks,
-        bonus=_build_bonus(config),
-        relabel_chunk=pebble.relabel_chunk,
+    session = FeedbackSession(
+        session_schedule(config), reward_model, reward_trainer, _make_run_teacher(config, run_dir, episode_length),
+        make_sampler(pebble.sampler, candidate_multiplier=pebble.candidate_multiplier), preferences, hooks, rngs,
     )
+    return PreferenceLearner(session, entropy, bonus=_build_bonus(config), relabel_chunk=pebble.relabel_chunk)
 
 
 def _section(config: RunConfig, method: registry.Method) -> Any:
