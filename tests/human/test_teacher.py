@@ -181,3 +181,17 @@ def test_surf_stored_segments_show_only_their_labelled_centre(tmp_path: Path) ->
     physics = human.store.arrays(1)["physics_1"]
     assert physics.shape[0] == LENGTH
     np.testing.assert_array_equal(physics, buffer.segment_sim_states(asked.first.start_indices + window, LENGTH)[0])
+
+
+def test_every_preset_task_has_its_own_instruction_from_its_reward() -> None:
+    """Issue 30: the page said "which of the two clips does it better?" for every task."""
+    from reedrl.human.teacher import INSTRUCTIONS, default_instruction
+    from reedrl.runs.presets import TASK_PRESETS
+
+    assert set(INSTRUCTIONS) == set(TASK_PRESETS)
+    assert "upright" in default_instruction("dmc/walker-walk") and "1 m/s" in default_instruction("dmc/walker-walk")
+    assert "speed" in default_instruction("dmc/cheetah-run")
+    assert "button" in default_instruction("metaworld/button-press-v3")
+    assert "Hopper" in default_instruction("gym/Hopper-v5") and "forward speed" in default_instruction("gym/Hopper-v5").lower()
+    generic = default_instruction("factory/mypkg.envs:make_env")
+    assert generic.startswith("Task mypkg.envs:make_env: which of the two clips") and generic not in INSTRUCTIONS.values()

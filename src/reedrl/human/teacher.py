@@ -51,9 +51,44 @@ def _stderr(message: str) -> None:
     print(f"reedrl: {message}", file=sys.stderr, flush=True)
 
 
+_WHOLE_CLIP = "Judge the whole clip; if both are equally good or bad, answer equal."
+INSTRUCTIONS: dict[str, str] = {
+    # Written from each task's reward (dm_control's suite files, Meta-World's v3 reward functions),
+    # so that a person judges what the oracle teacher's return measures.
+    "dmc/walker-walk": "Which walker walks better? Its torso should stay upright and high (not fallen, not "
+                       "crouching) while it moves to the right at a steady walk, about 1 m/s: faster earns no more.",
+    "dmc/cheetah-run": "Which cheetah runs to the right faster? Only forward speed counts (up to 10 m/s): "
+                       "how it looks, even flipping over, does not, and moving backwards earns nothing.",
+    "dmc/quadruped-walk": "Which quadruped walks better? Its body should stay upright, not tipped over, while it "
+                          "moves forward at a walk, about 0.5 m/s.",
+    "metaworld/button-press-v3": "Which arm presses the button better? Reaching the button comes first; pushing it "
+                                 "all the way into its box is the goal.",
+    "metaworld/sweep-into-v3": "Which arm sweeps the puck into the hole better? Reaching the puck comes first, "
+                               "then pushing it along the table towards the hole; in the hole is the goal.",
+    "metaworld/drawer-open-v3": "Which arm opens the drawer better? Reaching the handle comes first; pulling the "
+                                "drawer out, the further the better, is the goal.",
+    "metaworld/drawer-close-v3": "Which arm closes the drawer better? Reaching the open drawer comes first; pushing "
+                                 "it shut is the goal.",
+    "metaworld/window-open-v3": "Which arm opens the window better? Reaching the window's handle comes first; "
+                                "sliding the window open, the further the better, is the goal.",
+    "metaworld/door-open-v3": "Which arm opens the door better? Reaching the handle comes first; swinging the door "
+                              "open, the wider the better, is the goal.",
+}
+"""The labelling page's instruction per preset task (``human.instruction`` overrides it)."""
+_LOCOMOTION = {"HalfCheetah": "run", "Hopper": "hop", "Walker2d": "walk", "Ant": "walk", "Humanoid": "walk"}
+
+
 def default_instruction(task: str) -> str:
+    """What the labelling page asks for ``task``: :data:`INSTRUCTIONS`, gymnasium's MuJoCo
+    locomotion tasks from their reward (forward speed while healthy), else a generic question."""
+    if task in INSTRUCTIONS:
+        return f"{INSTRUCTIONS[task]} {_WHOLE_CLIP}"
     short = task.split("/", 1)[-1]
-    return f"Task {short}: which of the two clips does it better? Judge the whole clip."
+    body = short.split("-v", 1)[0]
+    if task.startswith("gym/") and body in _LOCOMOTION:
+        return (f"Which {body} moves to the right faster? Forward speed is what counts; falling over or stalling "
+                f"earns little. {_WHOLE_CLIP}")
+    return f"Task {short}: which of the two clips does it better? {_WHOLE_CLIP}"
 
 
 def real_fps(task: str, env: Any) -> float | None:
