@@ -70,7 +70,10 @@ def test_reedrl_label_serves_a_runs_store_and_an_exposed_host_needs_its_token(tm
     try:
         wait_healthy(f"http://127.0.0.1:{port}", process)
         line = process.stdout.readline().strip()
-        assert line.startswith(f"label {tmp_path} at http://0.0.0.0:{port}/?token=")
+        from reedrl.human.server import public_url
+
+        # the machine's own name or address, never 0.0.0.0 (which opens nowhere else)
+        assert line.startswith(f"label {tmp_path} at {public_url('0.0.0.0', port)}?token=") and "0.0.0.0" not in line
         token = line.rsplit("?token=", 1)[1]
         assert len(token) >= 24
         with pytest.raises(urllib.error.HTTPError) as refused:
@@ -129,3 +132,30 @@ def test_offline_relabelling_of_a_finished_store_is_exported_like_synthetic_labe
     assert exported["labels"].tolist() == [0.5, 0.5, 0.5]  # alice and bob disagree on every one
     assert exported["labellers"].tolist() == ["alice;bob"] * 3
     assert exported["obs_1"].shape == (3, 8, 2) and set(exported["teachers"].tolist()) == {"human"}
+
+
+def test_the_printed_url_is_the_public_one_and_opens_the_page(tmp_path: Path) -> None:
+    """Issue 30: with --host 0.0.0.0 the printed URL was http://0.0.0.0:PORT/, which no other
+    machine opens; --public-url is printed (with the token) and its host is allowed."""
+    make_store(tmp_path, queries=1).close()
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL="egl")
+    public = f"http://127.0.0.1:{port}/"  # what a proxy or the machine's address would be
+    process = subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--host", "0.0.0.0", "--port", str(port),
+                                "--public-url", public], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    try:
+        wait_healthy(f"http://127.0.0.1:{port}", process)
+        url = process.stdout.readline().strip().split(" at ", 1)[1]
+        assert url.startswith(public + "?token=")
+        import http.cookiejar
+
+        browser = urllib.request.build_opener(urllib.request.HTTPCookieProcessor(http.cookiejar.CookieJar()))
+        with browser.open(url) as response:  # the printed URL, as a labeller's browser opens it (cookies kept)
+            assert response.status == 200 and b"<html" in response.read().lower()
+    finally:
+        kill(process)
+    from reedrl.human.server import public_url
+
+    assert "0.0.0.0" not in public_url("0.0.0.0", 8765) and "localhost" not in public_url("0.0.0.0", 8765)
+    assert public_url("127.0.0.1", 8765) == "http://127.0.0.1:8765/"

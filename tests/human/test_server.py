@@ -249,3 +249,16 @@ def test_the_favicon_is_served_without_the_token(tmp_path: Path) -> None:
     assert response.status_code == 200 and response.headers["content-type"].startswith("image/svg+xml")
     assert response.text.startswith("<svg")
     assert c.get("/api/state").status_code == 401  # everything else still needs it
+
+
+def test_a_public_url_behind_a_tls_proxy_is_an_allowed_host_and_origin(tmp_path: Path) -> None:
+    make_store(tmp_path / "proxied", queries=1).close()
+    store, clips, settings = open_run(tmp_path / "proxied")
+    settings.allowed_hosts = ("127.0.0.1", "study.example.org")
+    settings.public_origins = ("https://study.example.org",)
+    proxied = TestClient(create_app(store, clips, settings))
+    headers = {**HEADERS, "Host": "study.example.org"}
+    ok = proxied.post("/api/next", json={"labeller": "a"}, headers={**headers, "Origin": "https://study.example.org"})
+    assert ok.status_code == 200  # the page loaded over https from the proxy, the request reaches us as http
+    assert proxied.post("/api/next", json={"labeller": "a"}, headers={**headers, "Origin": "https://evil.example"}).status_code == 403
+    assert proxied.post("/api/next", json={"labeller": "a"}, headers={**headers, "Origin": "null"}).status_code == 403

@@ -11,7 +11,7 @@ from reedrl.human.server import serve
 
 
 def label_command(run_dir: Path, host: str, port: int, token: str | None, relabel: bool = False,
-                  export: Path | None = None, new_token: bool = False) -> int:
+                  export: Path | None = None, new_token: bool = False, public: str | None = None) -> int:
     """``reedrl label RUN_DIR``: a labelling server on a running or finished run's store, in
     the foreground (Ctrl-C stops it; answers are durable as they are given). ``relabel``:
     first reopen every query for one more labeller; ``export``: write every answered query to
@@ -20,7 +20,7 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
     restart logs no labeller out; ``new_token`` replaces it first."""
     from reedrl.errors import RunDirectoryError
     from reedrl.human.export import export_store
-    from reedrl.human.server import open_run
+    from reedrl.human.server import open_run, public_url
 
     HumanConfig(host=host, port=port, token=token or "")  # the same checks as --set human.*
     if export is not None:
@@ -42,11 +42,11 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
         token = run_token(Path(run_dir) / "human" / "token", rotate=new_token)
 
     def announce(bound_host: str, bound_port: int) -> None:
-        url = f"http://{bound_host}:{bound_port}/"
+        url = public_url(bound_host, bound_port, public)
         print(f"label {run_dir} at {url}" + (f"?token={token}" if token else ""), flush=True)
         print("answers are saved as they are given; Ctrl-C stops the server", file=sys.stderr, flush=True)
 
-    serve(run_dir, host, port, token, announce=announce)
+    serve(run_dir, host, port, token, announce=announce, public=public)
     return 0
 
 

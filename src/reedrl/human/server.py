@@ -28,6 +28,7 @@ import socket
 import sys
 import threading
 import time
+import urllib.parse
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -83,6 +84,9 @@ class ServerSettings:
 
     token: str | None = None
     allowed_hosts: tuple[str, ...] = ("127.0.0.1", "localhost", "[::1]")
+    public_origins: tuple[str, ...] = ()
+    """Origins (``scheme://host[:port]``) the page may also be loaded from: a ``--public-url``
+    behind a proxy that terminates TLS, whose requests reach this server as plain http."""
     instruction: str = ""
     fps: float = 25.0
     real_fps: float | None = None
@@ -120,6 +124,7 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
     app = FastAPI(docs_url=None, redoc_url=None, openapi_url=None)
     page = resources.files("reedrl.human").joinpath("static/label.html").read_text()
     allowed = {host.lower() for host in settings.allowed_hosts}
+    public_origins = tuple(origin for origin in map(_origin, settings.public_origins) if origin)  # never "" (opaque)
     token = settings.token
 
     def host_of(value: str) -> str:
@@ -145,7 +150,7 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
             return JSONResponse({"detail": "host not allowed"}, status_code=403)
         origin = request.headers.get("origin")
         # Scheme, host and port (a page on another port of the same host is another site).
-        if origin is not None and _origin(origin) != own_origin(request):
+        if origin is not None and _origin(origin) not in (own_origin(request), *public_origins):
             return JSONResponse({"detail": "cross-origin requests are refused"}, status_code=403)
         if request.headers.get("sec-fetch-site") == "cross-site":
             return JSONResponse({"detail": "cross-site requests are refused"}, status_code=403)
@@ -295,9 +300,22 @@ def _origin(url: str) -> str:
     return f"{scheme}://{host}" + (f":{port}" if port else "")
 
 
+def public_url(host: str, port: int, url: str | None = None) -> str:
+    """The URL labellers open: ``url`` (``--public-url``) when given, else this machine's
+    resolvable name for a wildcard host (``0.0.0.0`` opens nowhere else), else the host."""
+    if url:
+        return url if url.endswith("/") else url + "/"
+    if host in ("0.0.0.0", "::"):
+        # The first name or address another machine could use: not "localhost", not 127.x.
+        candidates = [socket.getfqdn(), socket.gethostname(), *sorted(_own_addresses())]
+        host = next((name for name in candidates if name and not is_loopback(name)), socket.gethostname())
+    return f"http://{host if ':' not in host else f'[{host}]'}:{port}/"
+
+
 def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
-          parent_pid: int | None = None, announce: Any = None) -> None:
-    """Run the labelling server of ``run_dir`` in the foreground until it is stopped."""
+          parent_pid: int | None = None, announce: Any = None, public: str | None = None) -> None:
+    """Run the labelling server of ``run_dir`` in the foreground until it is stopped.
+    ``public``: the ``--public-url`` labellers open (its host is allowed, its origin too)."""
     require_extra()
     import uvicorn
 
@@ -307,9 +325,15 @@ def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str |
     store, clips, settings = open_run(run_dir)
     settings.token = token or None
     names = {host if ":" not in host else f"[{host}]"}
-    if not is_loopback(host):  # what a labeller on another machine types
-        names |= {socket.gethostname(), socket.getfqdn()}
-    settings.allowed_hosts = tuple(sorted({*settings.allowed_hosts, *names}))
+    if not is_loopback(host):  # what a labeller on another machine types: its name or address
+        names |= {socket.gethostname(), socket.getfqdn(), *_own_addresses()}
+    if public:
+        parts = urllib.parse.urlsplit(public)
+        if parts.scheme not in _DEFAULT_PORTS or not parts.hostname:
+            raise ServerError(f"--public-url {public!r}: an http:// or https:// URL with a host, e.g. https://study.example.org/")
+        names.add(parts.hostname if ":" not in parts.hostname else f"[{parts.hostname}]")
+        settings.public_origins = (f"{parts.scheme}://{parts.netloc}",)
+    settings.allowed_hosts = tuple(sorted(name for name in {*settings.allowed_hosts, *names} if name))
     app = create_app(store, clips, settings)
     clips.warm()
     clips.watch()
@@ -318,6 +342,14 @@ def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str |
     if announce is not None:
         announce(host, port)
     uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False)).run()
+
+
+def _own_addresses() -> set[str]:
+    """This machine's IPv4 addresses by its name (what ``http://ADDRESS:PORT/`` sends as Host)."""
+    try:
+        return set(socket.gethostbyname_ex(socket.gethostname())[2])
+    except OSError:
+        return set()
 
 
 def _exit_with_parent(parent_pid: int) -> None:
