@@ -159,3 +159,35 @@ def test_the_printed_url_is_the_public_one_and_opens_the_page(tmp_path: Path) ->
 
     assert "0.0.0.0" not in public_url("0.0.0.0", 8765) and "localhost" not in public_url("0.0.0.0", 8765)
     assert public_url("127.0.0.1", 8765) == "http://127.0.0.1:8765/"
+
+
+def test_invitations_print_one_link_each_and_survive_a_restart(tmp_path: Path) -> None:
+    make_store(tmp_path, queries=2).close()
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL="egl")
+
+    def printed(*extra: str) -> dict[str, str]:
+        port = free_port()
+        process = subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--port", str(port),
+                                    "--invite", "alice", "--invite", "bob", *extra],
+                                   env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            wait_healthy(f"http://127.0.0.1:{port}", process)
+            lines = [process.stdout.readline().strip() for _ in range(3)]
+            for line in lines[1:]:  # each link lets its holder in as that labeller
+                import http.cookiejar
+                import json
+
+                browser = urllib.request.build_opener(urllib.request.HTTPCookieProcessor(http.cookiejar.CookieJar()))
+                name, url = line.removeprefix("invite ").split(": ", 1)
+                with browser.open(url) as page:
+                    assert page.status == 200 and page.url.endswith(f"/?labeller={name}")
+                with browser.open(f"http://127.0.0.1:{port}/api/state") as state:
+                    assert json.load(state)["labeller"] == name
+        finally:
+            kill(process)
+        return {line.split(": ", 1)[0]: line.rsplit("?token=", 1)[1] for line in lines[1:]}
+
+    links = printed()
+    assert set(links) == {"invite alice", "invite bob"} and len(set(links.values())) == 2
+    assert printed() == links  # a restart keeps every labeller's link
+    assert (tmp_path / "human" / "invites.json").stat().st_mode & 0o077 == 0

@@ -262,3 +262,32 @@ def test_a_public_url_behind_a_tls_proxy_is_an_allowed_host_and_origin(tmp_path:
     assert ok.status_code == 200  # the page loaded over https from the proxy, the request reaches us as http
     assert proxied.post("/api/next", json={"labeller": "a"}, headers={**headers, "Origin": "https://evil.example"}).status_code == 403
     assert proxied.post("/api/next", json={"labeller": "a"}, headers={**headers, "Origin": "null"}).status_code == 403
+
+
+def test_an_invited_labeller_answers_and_undoes_only_as_themselves(tmp_path: Path) -> None:
+    """Issue 30: anyone who reached the server could answer or undo under any name
+    (``POST /api/undo {"labeller": "A"}`` from another client deleted A's answer)."""
+    make_store(tmp_path, queries=4).close()
+    store, clips, settings = open_run(tmp_path)
+    settings.token = TOKEN
+    settings.invites = {"alice": "alice-invite-token-0123456789", "bob": "bob-invite-token-0123456789"}
+    settings.allowed_hosts = ("testserver",)
+    app = create_app(store, clips, settings)
+    alice, bob, host = TestClient(app), TestClient(app), TestClient(app)
+    # each follows their link: the token becomes a cookie, the page is told its labeller
+    landed = alice.get("/?token=alice-invite-token-0123456789", follow_redirects=False)
+    assert landed.status_code == 303 and landed.headers["location"] == "/?labeller=alice"
+    bob.get("/?token=bob-invite-token-0123456789")
+    host.get(f"/?token={TOKEN}")
+    assert alice.get("/api/state").json()["labeller"] == "alice" and host.get("/api/state").json()["labeller"] is None
+    query = next_query(alice, "alice")
+    assert answer(alice, query["id"], "left", labeller="alice").status_code == 200
+    # bob cannot lease, answer or undo as alice
+    assert bob.post("/api/next", json={"labeller": "alice"}, headers=HEADERS).status_code == 403
+    assert answer(bob, next_query(bob, "bob")["id"], "right", labeller="alice").status_code == 403
+    assert bob.post("/api/undo", json={"labeller": "alice"}, headers=HEADERS).status_code == 403
+    assert alice.post("/api/undo", json={"labeller": "alice"}, headers=HEADERS).json()["query_id"] == query["id"]
+    # a wrong invite token is refused like a wrong token
+    stranger = TestClient(app)
+    assert stranger.get("/?token=not-an-invite-0123456789").status_code == 401
+    assert stranger.post("/api/next", json={"labeller": "alice"}, headers=HEADERS).status_code == 401

@@ -11,7 +11,8 @@ from reedrl.human.server import serve
 
 
 def label_command(run_dir: Path, host: str, port: int, token: str | None, relabel: bool = False,
-                  export: Path | None = None, new_token: bool = False, public: str | None = None) -> int:
+                  export: Path | None = None, new_token: bool = False, public: str | None = None,
+                  invite: list[str] | None = None) -> int:
     """``reedrl label RUN_DIR``: a labelling server on a running or finished run's store, in
     the foreground (Ctrl-C stops it; answers are durable as they are given). ``relabel``:
     first reopen every query for one more labeller; ``export``: write every answered query to
@@ -36,17 +37,20 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
         print(f"reopened {store.reopen_all()} queries for one more labeller each", flush=True)
         store.close()
     open_run(run_dir)[0].close()  # the run directory first: a folder that is not a run is not "port in use"
-    if not token and not is_loopback(host):
-        from reedrl.human.teacher import run_token
+    from reedrl.human.teacher import run_invites, run_token
 
+    if not token and (invite or not is_loopback(host)):
         token = run_token(Path(run_dir) / "human" / "token", rotate=new_token)
+    invites = run_invites(Path(run_dir) / "human" / "invites.json", invite or [], rotate=new_token)
 
     def announce(bound_host: str, bound_port: int) -> None:
         url = public_url(bound_host, bound_port, public)
         print(f"label {run_dir} at {url}" + (f"?token={token}" if token else ""), flush=True)
+        for name in invite or []:
+            print(f"invite {name}: {url}?token={invites[name]}", flush=True)
         print("answers are saved as they are given; Ctrl-C stops the server", file=sys.stderr, flush=True)
 
-    serve(run_dir, host, port, token, announce=announce, public=public)
+    serve(run_dir, host, port, token, announce=announce, public=public, invites={n: invites[n] for n in invite or []})
     return 0
 
 

@@ -84,6 +84,9 @@ class ServerSettings:
 
     token: str | None = None
     allowed_hosts: tuple[str, ...] = ("127.0.0.1", "localhost", "[::1]")
+    invites: dict[str, str] = field(default_factory=dict)
+    """Labeller name -> that labeller's own token (``reedrl label --invite NAME``): its holder is
+    let in, and leases, answers and undoes only as that name."""
     public_origins: tuple[str, ...] = ()
     """Origins (``scheme://host[:port]``) the page may also be loaded from: a ``--public-url``
     behind a proxy that terminates TLS, whose requests reach this server as plain http."""
@@ -96,7 +99,7 @@ class ServerSettings:
 def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
     """The FastAPI app. ``clips`` has ``get(query_id, segment) -> Path`` and ``prefetch(query_id)``
     (:class:`reedrl.human.clips.ClipCache`)."""
-    from fastapi import FastAPI, Request
+    from fastapi import FastAPI, HTTPException, Request
     from fastapi.responses import (
         FileResponse,
         HTMLResponse,
@@ -138,11 +141,30 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
         scheme = request.url.scheme
         return _origin(f"{scheme}://{request.headers.get('host', '')}")
 
+    invited = dict(settings.invites)
+
+    def invitee(given: str) -> str | None:
+        """The labeller whose invitation token ``given`` is (constant time), or None."""
+        found = None
+        for name, secret in invited.items():
+            if hmac.compare_digest(given.encode(), secret.encode()):
+                found = name
+        return found
+
+    def credential(request: Request) -> str:
+        return request.cookies.get(COOKIE) or request.headers.get("x-reedrl-token") or ""
+
     def authorised(request: Request) -> bool:
-        if token is None:
+        if token is None and not invited:
             return True
-        given = request.cookies.get(COOKIE) or request.headers.get("x-reedrl-token") or ""
-        return hmac.compare_digest(given.encode(), token.encode())
+        given = credential(request)
+        return (token is not None and hmac.compare_digest(given.encode(), token.encode())) or invitee(given) is not None
+
+    def acting_as(request: Request, labeller: str) -> None:
+        """An invited labeller acts only as themselves (the run's own token acts as anyone)."""
+        name = invitee(credential(request))
+        if name is not None and labeller != name:
+            raise HTTPException(status_code=403, detail=f"this invitation is {name}'s: it cannot act as {labeller!r}")
 
     @app.middleware("http")
     async def guard(request: Request, call_next: Any) -> Any:
@@ -185,11 +207,13 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
     @app.get("/")
     def index(request: Request) -> Any:
         given = request.query_params.get("token")
-        if token is not None and given is not None:
-            if not hmac.compare_digest(given.encode(), token.encode()):
+        if (token is not None or invited) and given is not None:
+            name = invitee(given)
+            if name is None and not (token is not None and hmac.compare_digest(given.encode(), token.encode())):
                 return Response("wrong token", status_code=401, media_type="text/plain")
-            response = RedirectResponse("/", status_code=303)
-            response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
+            # An invitation fixes the page's labeller name.
+            response = RedirectResponse("/" if name is None else f"/?labeller={name}", status_code=303)
+            response.set_cookie(COOKIE, given, httponly=True, samesite="strict")
             return response
         if not authorised(request):
             return Response("this labelling server needs its token: open the URL it printed (…/?token=…)",
@@ -202,8 +226,9 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
         return {"ok": True}
 
     @app.get("/api/state")
-    def state() -> dict[str, Any]:
+    def state(request: Request) -> dict[str, Any]:
         return {
+            "labeller": invitee(credential(request)),
             "instruction": settings.instruction,
             "fps": settings.fps,
             "real_fps": settings.real_fps,
@@ -213,7 +238,8 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
         }
 
     @app.post("/api/next")
-    def next_query(body: NextBody) -> dict[str, Any]:
+    def next_query(body: NextBody, request: Request) -> dict[str, Any]:
+        acting_as(request, body.labeller)
         shown = store.next_query(body.labeller)
         if shown is None:
             return {"query": None, "progress": store.progress()}
@@ -241,13 +267,15 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
         return FileResponse(path, media_type="video/mp4", headers={"Cache-Control": "private, max-age=3600"})
 
     @app.post("/api/answer")
-    def answer(body: AnswerBody) -> dict[str, Any]:
+    def answer(body: AnswerBody, request: Request) -> dict[str, Any]:
+        acting_as(request, body.labeller)
         stored, created = store.answer(body.query_id, body.labeller, body.choice, body.client_id, body.ms, body.replays)
         # The store has committed: only now is the answer acknowledged.
         return {"ok": True, "created": created, "answer": stored, "progress": store.progress()}
 
     @app.post("/api/undo")
-    def undo(body: NextBody) -> dict[str, Any]:
+    def undo(body: NextBody, request: Request) -> dict[str, Any]:
+        acting_as(request, body.labeller)
         return {"ok": True, "query_id": store.undo(body.labeller)}
 
     return app
@@ -313,9 +341,11 @@ def public_url(host: str, port: int, url: str | None = None) -> str:
 
 
 def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
-          parent_pid: int | None = None, announce: Any = None, public: str | None = None) -> None:
+          parent_pid: int | None = None, announce: Any = None, public: str | None = None,
+          invites: dict[str, str] | None = None) -> None:
     """Run the labelling server of ``run_dir`` in the foreground until it is stopped.
-    ``public``: the ``--public-url`` labellers open (its host is allowed, its origin too)."""
+    ``public``: the ``--public-url`` labellers open (its host is allowed, its origin too);
+    ``invites``: labeller name -> that labeller's own token (``--invite``)."""
     require_extra()
     import uvicorn
 
@@ -324,6 +354,7 @@ def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str |
     check_port(host, port)
     store, clips, settings = open_run(run_dir)
     settings.token = token or None
+    settings.invites = dict(invites or {})
     names = {host if ":" not in host else f"[{host}]"}
     if not is_loopback(host):  # what a labeller on another machine types: its name or address
         names |= {socket.gethostname(), socket.getfqdn(), *_own_addresses()}

@@ -23,7 +23,9 @@ reedrl.human.server``) in its own session; it ends when the trainer ends, also o
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import secrets
 import subprocess
 import sys
@@ -321,6 +323,26 @@ class HumanTeacher:
                 self.log(f"label this run at {self.url}")
             if not is_loopback(self.config.host):
                 self.log(f"or from your machine over SSH: ssh -L {self.port}:localhost:{self.port} THIS_HOST, then http://localhost:{self.port}/")
+
+
+def run_invites(path: Path, names: list[str], rotate: bool = False) -> dict[str, str]:
+    """Each invited labeller's own token (``reedrl label --invite NAME``), kept owner-only in
+    ``RUN/human/invites.json`` so a restart keeps every link working; ``rotate`` replaces them
+    all. A name must be a labeller name the page accepts."""
+    for name in names:
+        if not re.fullmatch(r"[A-Za-z0-9_.-]{1,32}", name):
+            raise ConfigError(f"--invite {name!r}: a labeller name is 1-32 letters, digits, '_', '.' or '-'")
+    kept: dict[str, str] = {} if rotate or not path.is_file() else json.loads(path.read_text())
+    added = {name: secrets.token_urlsafe(24) for name in names if name not in kept}
+    if added or (rotate and path.is_file()):
+        kept.update(added)
+        temporary = path.with_suffix(".tmp")
+        temporary.unlink(missing_ok=True)
+        descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(descriptor, "w") as f:
+            json.dump(kept, f)
+        os.replace(temporary, path)
+    return kept
 
 
 def run_token(path: Path, rotate: bool = False) -> str:

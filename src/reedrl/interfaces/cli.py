@@ -109,6 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     label.add_argument("--port", type=int, default=8765, help="TCP port (default 8765)")
     label.add_argument("--token", help="access token (default: none on loopback, otherwise the run's own, generated once and kept in RUN/human/token)")
     label.add_argument("--new-token", action="store_true", help="replace the run's kept token (logs every labeller out)")
+    label.add_argument("--invite", action="append", metavar="NAME", help="print a link of NAME's own (repeatable): its holder labels only as NAME, the name fixed on the page; links are kept across restarts (--new-token replaces them)")
     label.add_argument("--public-url", metavar="URL", help="the URL labellers open (printed with the token; its host and origin are allowed), e.g. behind a TLS proxy; default: this machine's name for --host 0.0.0.0")
     label.add_argument("--relabel", action="store_true", help="offline relabelling: every query asks for one more labeller's answer")
     label.add_argument("--export", metavar="FILE.npz", help="write every answered query (as preferences --export) and exit")
@@ -301,7 +302,7 @@ def _main(args: argparse.Namespace) -> int:
 
             return label_command(Path(args.run_dir), args.host, args.port, args.token, args.relabel,
                                  Path(args.export) if args.export else None, new_token=args.new_token,
-                                 public=args.public_url)
+                                 public=args.public_url, invite=args.invite)
         if args.command == "sweep":
             from reedrl.sweeps.runner import sweep_command
 
