@@ -191,3 +191,20 @@ def test_invitations_print_one_link_each_and_survive_a_restart(tmp_path: Path) -
     assert set(links) == {"invite alice", "invite bob"} and len(set(links.values())) == 2
     assert printed() == links  # a restart keeps every labeller's link
     assert (tmp_path / "human" / "invites.json").stat().st_mode & 0o077 == 0
+
+
+def test_labelling_a_run_that_is_served_already_prints_its_url(tmp_path: Path) -> None:
+    """Issue 30: ``reedrl label RUN`` on a run whose trainer serves it failed with "port in use"."""
+    make_store(tmp_path, queries=1).close()
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL="egl")
+    first = subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--port", str(port)],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_healthy(f"http://127.0.0.1:{port}", first)
+        again = subprocess.run([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--port", str(port)],
+                               env=env, capture_output=True, text=True, timeout=60)
+        assert again.returncode == 0, again.stderr
+        assert f"already served at http://127.0.0.1:{port}/ (process {first.pid})" in again.stdout
+    finally:
+        kill(first)

@@ -21,7 +21,7 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
     restart logs no labeller out; ``new_token`` replaces it first."""
     from reedrl.errors import RunDirectoryError
     from reedrl.human.export import export_store
-    from reedrl.human.server import open_run, public_url
+    from reedrl.human.server import live_server, open_run, public_url
 
     HumanConfig(host=host, port=port, token=token or "")  # the same checks as --set human.*
     if export is not None:
@@ -36,8 +36,17 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
         store = open_run(run_dir)[0]
         print(f"reopened {store.reopen_all()} queries for one more labeller each", flush=True)
         store.close()
-    open_run(run_dir)[0].close()  # the run directory first: a folder that is not a run is not "port in use"
+    store = open_run(run_dir)[0]  # the run directory first: a folder that is not a run is not "port in use"
+    served = live_server(store)
+    store.close()
     from reedrl.human.teacher import run_invites, run_token
+
+    if served is not None and int(served["port"]) == port and not invite:
+        # Its trainer (or another `reedrl label`) serves it already: say where, do not fail on the port.
+        kept = Path(run_dir) / "human" / "token"
+        link = served["url"] + (f"?token={kept.read_text().strip()}" if kept.is_file() else "")
+        print(f"label {run_dir}: already served at {link} (process {served['pid']})", flush=True)
+        return 0
 
     if not token and (invite or not is_loopback(host)):
         token = run_token(Path(run_dir) / "human" / "token", rotate=new_token)

@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 import urllib.parse
+import urllib.request
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -372,7 +373,26 @@ def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str |
         threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
     if announce is not None:
         announce(host, port)
+    # Where this run is served, for a later `reedrl label RUN` (which then prints it).
+    store.set_meta(server={"url": public_url(host, port, public), "port": port, "pid": os.getpid()})
     uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False)).run()
+
+
+def live_server(store: LabelStore) -> dict[str, Any] | None:
+    """The server recorded in ``store`` (``{"url", "port", "pid"}``) when it still answers on
+    this machine; None otherwise (none recorded, its process gone, or not listening)."""
+    served = store.meta().get("server")
+    if not served:
+        return None
+    try:
+        os.kill(int(served["pid"]), 0)
+    except (OSError, ValueError, KeyError):
+        return None
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{int(served['port'])}/api/health", timeout=2) as response:
+            return served if response.status == 200 else None
+    except (OSError, ValueError):
+        return None
 
 
 def _own_addresses() -> set[str]:
