@@ -34,7 +34,7 @@ def test_a_gymnasium_mujoco_env_renders_frames_and_a_stored_state_renders_the_sa
         frames.append(mujoco_view.render_rgb(env, 64))
     assert not np.array_equal(frames[0], frames[-1])  # the hopper moved
     # A clip renderer (another env of the task, as the labelling server builds it) restores each state.
-    clips = Renderer(TASK, 64, env_seed=0).render(np.stack(states))
+    clips = Renderer(TASK, 64, env_seed=0, quality="full").render(np.stack(states))  # as the live env renders
     assert clips.shape == (20, 64, 64, 3)
     np.testing.assert_array_equal(clips, np.stack(frames))
 

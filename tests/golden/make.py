@@ -79,14 +79,36 @@ def committed_files(name: str) -> dict[str, str]:
     return json.loads((GOLDEN_DIR / f"{name}.json").read_text())
 
 
-def golden_commit() -> str | None:
-    """The commit that last wrote ``tests/golden/expected/``; None outside a git checkout."""
+MACHINE_FREE = ("config.json",)
+"""Golden files no CPU's arithmetic enters (the resolved settings): always compared with the
+committed files, and patched by hand when a setting is added (every run's config.json gains it)."""
+
+
+def golden_commit(name: str) -> str | None:
+    """The commit that last wrote case ``name``'s results (a change to more than its
+    :data:`MACHINE_FREE` files: a commit that only added a setting to every config.json is passed
+    over, so the code of that commit is not compared with itself); None outside a git checkout."""
+    path = GOLDEN_DIR / f"{name}.json"
     try:
-        result = subprocess.run(["git", "log", "-1", "--format=%H", "--", str(GOLDEN_DIR)], cwd=ROOT,
+        result = subprocess.run(["git", "log", "--format=%H", "--", str(path)], cwd=ROOT,
                                 capture_output=True, text=True, timeout=60)
     except OSError:
         return None
-    return result.stdout.strip() or None if result.returncode == 0 else None
+    if result.returncode != 0:
+        return None
+    for commit in result.stdout.split():
+        if _results_at(commit, path) != _results_at(f"{commit}^", path):
+            return commit
+    return None
+
+
+def _results_at(revision: str, path: Path) -> dict[str, str] | None:
+    """A golden file at ``revision`` less its machine-free entries (None where it did not exist)."""
+    shown = subprocess.run(["git", "show", f"{revision}:{path.relative_to(ROOT).as_posix()}"], cwd=ROOT,
+                           capture_output=True, text=True, timeout=60)
+    if shown.returncode != 0:
+        return None
+    return {key: value for key, value in json.loads(shown.stdout).items() if key not in MACHINE_FREE}
 
 
 def files_at_commit(commit: str, name: str, work: Path) -> dict[str, str]:

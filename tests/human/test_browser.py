@@ -20,9 +20,11 @@ def open_page(browser, port: int, labeller: str = "alice"):
 
 
 def wait_query(page, after: int | None = None, timeout: float = 60_000) -> int:
-    """The id of the query the page shows once it shows one other than ``after``."""
+    """The id of the query the page shows once it shows one other than ``after`` and both its
+    clips play (the page takes no answer before: a label for unseen clips)."""
     page.wait_for_function(
-        "(after) => window.reedrl.query && window.reedrl.query.id !== after && window.reedrl.state === 'labelling'",
+        "(after) => window.reedrl.query && window.reedrl.query.id !== after && window.reedrl.state === 'labelling'"
+        " && window.reedrl.playing",
         arg=after, timeout=timeout,
     )
     return int(page.evaluate("window.reedrl.query.id"))
@@ -176,3 +178,31 @@ def test_the_server_sigkilled_and_restarted_mid_session_loses_and_duplicates_not
 
 if __name__ == "__main__":  # pragma: no cover
     pytest.main([__file__, "-q"])
+
+
+def test_both_clips_start_together_with_a_start_mark_and_loop_in_step(browser, toy_server) -> None:
+    """Issue 30: the two loops started out of step and had no start mark. Both clips start at 0
+    once both can play, the start mark shows, each has a progress line, and at the end of a loop
+    both start again together. No answer is taken before they play."""
+    run_dir, port = toy_server
+    context, page = open_page(browser, port)
+    try:
+        page.wait_for_function("() => window.reedrl.query && window.reedrl.state === 'labelling'")
+        if not page.evaluate("window.reedrl.playing"):  # before playing: a key press is no answer
+            page.keyboard.press("1")
+            assert page.evaluate("window.reedrl.answered") == 0
+        wait_query(page)
+        times = page.evaluate("['left','right'].map(id => document.getElementById(id).currentTime)")
+        assert abs(times[0] - times[1]) < 0.15, times  # in step
+        page.wait_for_function("() => window.reedrl.loops >= 2", timeout=30_000)  # toy clips: 8 frames at 10 fps
+        for _ in range(5):
+            times = page.evaluate("['left','right'].map(id => document.getElementById(id).currentTime)")
+            assert abs(times[0] - times[1]) < 0.15, times  # still in step after restarts
+            page.wait_for_timeout(130)
+        page.keyboard.press("r")  # replay shows the mark on both
+        assert page.evaluate("['left','right'].every(id => document.getElementById('mark-' + id).classList.contains('on'))")
+        page.wait_for_timeout(400)
+        widths = page.evaluate("['left','right'].map(id => parseFloat(document.getElementById('bar-' + id).style.width))")
+        assert all(0 < w <= 100 for w in widths), widths
+    finally:
+        context.close()

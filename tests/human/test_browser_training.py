@@ -5,8 +5,8 @@
   evaluation), although
 - the trainer is SIGKILLed mid-session and resumed: it asks only the unanswered queries again.
 
-The README's screenshot (docs/human-labelling.png) is taken here: REEDRL_UPDATE_SCREENSHOT=1
-writes it into the checkout.
+(The docs' screenshot, docs/human-labelling.png, is taken by ``benchmarks/human_clips.py
+--screenshot``: a walker session at the default clip settings.)
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -34,8 +33,6 @@ from tests.human.helpers import (
     wait_healthy,
 )
 from tests.human.test_browser import KEYS, open_page, press, wait_playing, wait_query
-
-SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "human-labelling.png"
 
 
 def finish(process, timeout: float = 300) -> str:
@@ -68,7 +65,6 @@ def test_an_oracle_like_labeller_drives_a_pebble_run_through_a_sigkill_like_the_
             shown = wait_query(page, after=shown, timeout=180_000)
             if not before:
                 wait_playing(page)
-                page.screenshot(path=str(tmp_path / "human-labelling.png"), full_page=True)
             before.append(shown)
             press(page, KEYS[oracle_choice(store, shown)])
         os.killpg(human.pid, signal.SIGKILL)  # mid-session: two of its four queries answered
@@ -111,6 +107,3 @@ def test_an_oracle_like_labeller_drives_a_pebble_run_through_a_sigkill_like_the_
     np.testing.assert_array_equal(human_log.start_index_pairs(), oracle_log.start_index_pairs())
     exported = answer_columns(run_dir, human_log)
     assert exported["labellers"].tolist() == ["scripted-oracle"] * 8 and (exported["answer_ms"] >= 0).all()
-    if os.environ.get("REEDRL_UPDATE_SCREENSHOT") == "1":
-        SCREENSHOT.parent.mkdir(exist_ok=True)
-        shutil.copy(tmp_path / "human-labelling.png", SCREENSHOT)

@@ -354,7 +354,10 @@ class PreferenceDataset:
         ``extra``: more per-query columns ``(num_queries, ...)`` (a human run's labellers and
         timings, :func:`reedrl.human.export.answer_columns`).
         """
-        path = Path(path)
+        write_npz(path, self.export_arrays(extra))
+
+    def export_arrays(self, extra: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+        """The arrays :meth:`export_npz` writes (to merge exports before writing them)."""
         arrays: dict[str, Any] = {
             name: column.values for name, column in self._columns.items() if name != "teacher_ids"
         }
@@ -369,12 +372,7 @@ class PreferenceDataset:
             if name in arrays or len(column) != self.num_queries:
                 raise ConfigError(f"export_npz: extra column {name!r} clashes or has {len(column)} rows, not {self.num_queries}")
             arrays[name] = column
-        temporary = path.with_name(path.name + ".tmp")
-        with open(temporary, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(temporary, path)
+        return arrays
 
     # ------------------------------------------------------------------ internals
     def _check_sizes(
@@ -591,6 +589,21 @@ _PAYLOAD_ORDER = (
     "labels",
 )
 _FRAME_PAYLOAD = ("frames_1", "frames_2")  # version 2 only, after the version-1 fields
+
+
+EXPORT_META_KEYS = ("obs_dim", "act_dim", "segment_length", "frame_shape")
+"""The keys of an export that describe the whole file; every other key is a per-query column."""
+
+
+def write_npz(path: Path | str, arrays: dict[str, Any]) -> None:
+    """``np.savez`` of ``arrays`` to ``path``, atomically (a temporary file, fsynced, renamed)."""
+    path = Path(path)
+    temporary = path.with_name(path.name + ".tmp")
+    with open(temporary, "wb") as f:
+        np.savez(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(temporary, path)
 
 
 def _read_header(f: io.BufferedReader, path: Path) -> dict[str, Any]:

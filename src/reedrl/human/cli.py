@@ -12,22 +12,31 @@ from reedrl.human.server import serve
 
 def label_command(run_dir: Path, host: str, port: int, token: str | None, relabel: bool = False,
                   export: Path | None = None, new_token: bool = False, public: str | None = None,
-                  invite: list[str] | None = None) -> int:
+                  invite: list[str] | None = None, stats: bool = False, include_gold: bool = False) -> int:
     """``reedrl label RUN_DIR``: a labelling server on a running or finished run's store, in
     the foreground (Ctrl-C stops it; answers are durable as they are given). ``relabel``:
     first reopen every query for one more labeller; ``export``: write every answered query to
-    an ``.npz`` (as ``reedrl preferences --export``) instead of serving. On a non-loopback host
-    without ``token`` the run's own token (``RUN/human/token``, the trainer's too) is used, so a
-    restart logs no labeller out; ``new_token`` replaces it first."""
+    an ``.npz`` (as ``reedrl preferences --export``; gold queries only with ``include_gold``)
+    instead of serving; ``stats``: print each labeller's statistics (:func:`print_stats`)
+    instead of serving. On a non-loopback host without ``token`` the run's own token
+    (``RUN/human/token``, the trainer's too) is used, so a restart logs no labeller out;
+    ``new_token`` replaces it first."""
     from reedrl.errors import RunDirectoryError
     from reedrl.human.export import export_store
     from reedrl.human.server import live_server, open_run, public_url
 
     HumanConfig(host=host, port=port, token=token or "")  # the same checks as --set human.*
+    if stats:
+        store = _run_store(run_dir)
+        try:
+            print_stats(run_dir, store.labeller_stats())
+        finally:
+            store.close()
+        return 0
     if export is not None:
         open_run(run_dir)[0].close()  # a one-line error without a store
         try:
-            count = export_store(run_dir, export)
+            count = export_store(run_dir, export, include_gold=include_gold)
         except ValueError as exc:
             raise RunDirectoryError(str(exc)) from None
         print(f"exported {count} answered queries: {export}")
@@ -61,6 +70,45 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
 
     serve(run_dir, host, port, token, announce=announce, public=public, invites={n: invites[n] for n in invite or []})
     return 0
+
+
+def _run_store(run_dir: Path) -> Any:
+    """The run's labelling store alone (no clip renderer: statistics need none)."""
+    from reedrl.human.server import open_run
+    from reedrl.human.store import LabelStore
+
+    path = Path(run_dir) / "human" / "labels.sqlite"
+    if not path.is_file():
+        open_run(run_dir)  # raises the one-line "no labelling store" error, before building anything
+    return LabelStore(path)
+
+
+def print_stats(run_dir: Path, stats: dict[str, Any]) -> None:
+    """``reedrl label RUN --stats``: one row per labeller of :meth:`LabelStore.labeller_stats`
+    (answers, skips, equal, median seconds per label, gold accuracy with its 95% Wilson
+    interval, agreement with the other labellers); ``-`` where there is nothing to measure."""
+
+    def number(value: float | None, digits: int = 2) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    print(f"labellers of {run_dir}: {stats['queries']} queries, {stats['gold_queries']} of them gold")
+    if not stats["labellers"]:
+        print("  no answers yet")
+        return
+    print(f"  {'labeller':<16} {'answers':>7} {'skips':>5} {'equal':>5} {'s/label':>7} {'gold':>9} {'gold acc':>8} "
+          f"{'95% interval':>14} {'agree':>5} {'of':>5}")
+    for row in stats["labellers"]:
+        interval = row["gold_interval"]
+        median = None if row["ms_median"] is None else row["ms_median"] / 1000.0
+        gold = f"{row['gold_correct']}/{row['gold_answers']}"
+        bounds = "-" if interval is None else f"[{interval[0]:.2f}, {interval[1]:.2f}]"
+        print(f"  {row['labeller']:<16} {row['answers']:>7} {row['skips']:>5} {row['equals']:>5} {number(median, 1):>7} "
+              f"{gold:>9} {number(row['gold_accuracy']):>8} {bounds:>14} {number(row['agreement']):>5} "
+              f"{row['agreement_answers']:>5}")
+    print("gold: right / answered gold queries; gold acc: right / gold answers that chose a side (an equal or a "
+          "skip is neither right nor wrong), with its 95% Wilson interval")
+    print("agree: share of (answer, another labeller's answer) pairs that match, over the answers (of) to queries "
+          "another labeller answered too (skips aside)")
 
 
 def teacher_fit_command(run_dir: Any) -> None:

@@ -1,11 +1,12 @@
-"""Clips of a query's two segments, rendered on demand from stored simulator states.
+"""Clips of a query's two segments, rendered ahead of the labellers from stored simulator states.
 
 Nothing is rendered while training: the replay buffer keeps each step's simulator state
 (``physics.get_state()`` on DMC: qpos, qvel, act; 18 float64 for walker) when the teacher is
-human, the trainer posts each query with its segments' states, and the labelling server renders
-a query's two clips the first time they are asked for (and the next query's while the current
-one is labelled), into ``RUN/human/clips/``. Files there are named by query id and side only,
-so no part of a request ever becomes a path.
+human, and the trainer posts each query with its segments' states. The labelling server renders
+every posted query's two clips at once, a session as soon as it is posted, by a pool of render
+processes (:class:`ClipCache`), into ``RUN/human/clips/``: a labeller who answers every 2 s
+finds the next clips ready. Files there are named by query id and side only, so no part of a
+request ever becomes a path.
 
 Video: H.264 (libx264, yuv420p, ``+faststart``) MP4 through imageio-ffmpeg's bundled ffmpeg,
 which every browser plays (OpenCV wheels often lack an H.264 encoder); ``clip_size`` square
@@ -21,7 +22,9 @@ import subprocess
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -116,8 +119,11 @@ class Renderer:
     """Frames of simulator states: ``render(states (l, P)) -> (l, size, size, 3) uint8``."""
 
     def __init__(self, task: str, size: int, episode_length: int | None = None, env_seed: int = 0,
-                 env_kwargs: dict[str, Any] | None = None) -> None:
-        self.task, self.size = task, size
+                 env_kwargs: dict[str, Any] | None = None, quality: str = "full") -> None:
+        self.task, self.size, self.quality = task, size, quality
+        # human.clip_quality=fast: no shadows (DMC, MetaWorld) and no multisampling.
+        self._shadows = quality == "full"
+        self._dmc_flags = None if self._shadows else {"shadow": False}
         self.suite = task.partition("/")[0]
         self._env: Any = None
         self._episode_length, self._env_seed, self._env_kwargs = episode_length, env_seed, dict(env_kwargs or {})
@@ -127,7 +133,7 @@ class Renderer:
 
     def warm(self) -> None:
         if self.suite == "dmc":
-            self._physics().render(self.size, self.size, camera_id=0)
+            self._physics().render(self.size, self.size, camera_id=0, render_flag_overrides=self._dmc_flags)
         elif self.suite == "metaworld":
             self._metaworld_frame(None)
         elif self.mujoco:
@@ -149,6 +155,13 @@ class Renderer:
                 from reedrl.envs import mujoco_view
 
                 mujoco_view.require_mujoco_env(self._env, self.task, "human labelling")
+            if not self._shadows:
+                # Multisampling (MuJoCo's default 4 samples) doubles llvmpipe's time per frame
+                # (walker, 256 px: 17 vs 34 ms, measured); edges barely differ. Read when the GL
+                # context is made, i.e. the first render, which comes after this.
+                model = self._physics().model if self.suite == "dmc" else getattr(self._env.unwrapped, "model", None)
+                if model is not None:
+                    model.vis.quality.offsamples = 0
         return self._env
 
     def _physics(self) -> Any:
@@ -167,7 +180,7 @@ class Renderer:
             data.qpos[:], data.qvel[:] = qpos, qvel
             data.mocap_pos[:], data.mocap_quat[:] = mocap_pos.reshape(-1, 3), mocap_quat.reshape(-1, 4)
             mujoco.mj_forward(model, data)
-        return np.ascontiguousarray(_metaworld_rgb(sawyer, self.size, True)[::-1, ::-1])  # the camera is upside down
+        return np.ascontiguousarray(_metaworld_rgb(sawyer, self.size, self._shadows)[::-1, ::-1])  # the camera is upside down
 
     def render(self, states: np.ndarray) -> np.ndarray:
         states = np.asarray(states, np.float64)
@@ -188,7 +201,7 @@ class Renderer:
         for state in states:
             with physics.reset_context():  # set_state, then mj_forward: positions of bodies and cameras
                 physics.set_state(state)
-            frames.append(physics.render(self.size, self.size, camera_id=0))
+            frames.append(physics.render(self.size, self.size, camera_id=0, render_flag_overrides=self._dmc_flags))
         return np.stack(frames)
 
 
@@ -207,16 +220,96 @@ def _toy_frame(state: np.ndarray, size: int) -> np.ndarray:
     return frame
 
 
-class ClipCache:
-    """Renders and caches the two clips of each query (one worker thread: a GL context stays
-    on the thread that made it, and two renders at once would only share two cores)."""
+def clip_workers(requested: int, trainer_threads: int | None, trainer_idle: bool) -> int:
+    """Processes that render clips: ``requested`` when set (``human.render_workers``), else the
+    cores this process may use, less the trainer's threads while it trains (``human.mode=async``;
+    in ``wait`` mode, and once training ended, the trainer is idle and every core renders)."""
+    if requested:
+        return requested
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, cores if trainer_idle else cores - (trainer_threads or cores))  # 0/None: torch takes every core
 
-    def __init__(self, store: LabelStore, folder: Path, renderer: Renderer, fps: float) -> None:
-        self.store, self.folder, self.renderer, self.fps = store, Path(folder), renderer, fps
+
+@dataclass(frozen=True)
+class RendererSpec:
+    """What a render process needs to build its own :class:`Renderer` (picklable)."""
+
+    task: str
+    size: int
+    episode_length: int | None = None
+    env_seed: int = 0
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    quality: str = "fast"
+
+    def build(self) -> Renderer:
+        return Renderer(self.task, self.size, self.episode_length, self.env_seed, self.env_kwargs, quality=self.quality)
+
+
+_WORKER_RENDERER: Renderer | None = None
+
+
+def _start_worker(spec: RendererSpec, ready: Any) -> None:
+    """A render process's start (with one llvmpipe thread: the processes are the parallelism,
+    and llvmpipe's own threads would compete with them): its renderer built, its GL context
+    made, then counted in ``ready``."""
+    global _WORKER_RENDERER
+    _WORKER_RENDERER = spec.build()
+    _WORKER_RENDERER.warm()
+    with ready.get_lock():
+        ready.value += 1
+
+
+def _render_clip(states: np.ndarray, path: str, fps: float) -> float:
+    """In a render process: one segment's clip into ``path``; returns the seconds it took."""
+    started = time.perf_counter()
+    assert _WORKER_RENDERER is not None
+    encode_mp4(_WORKER_RENDERER.render(states), Path(path), fps)
+    return time.perf_counter() - started
+
+
+class ClipCache:
+    """Renders and caches the two clips of each query, ahead of the labellers.
+
+    Every open query is rendered as soon as the trainer posts it (:meth:`watch`), a whole
+    session at once, by a pool of ``workers`` processes (:func:`clip_workers`): each has its
+    own simulator and GL context, and one clip is one task, so both clips of a query render at
+    the same time. (Threads would not help: a GL context is bound to its thread and the render
+    calls hold the GIL; two threads rendered no faster than one, measured.) ``workers=0``
+    renders in one thread of this process, the plain reference the pool is tested against."""
+
+    def __init__(self, store: LabelStore, folder: Path, renderer: Renderer | RendererSpec, fps: float, workers: int = 0) -> None:
+        self.store, self.folder, self.fps, self.workers = store, Path(folder), fps, workers
+        self.spec = renderer if isinstance(renderer, RendererSpec) else None
+        self.renderer = renderer.build() if isinstance(renderer, RendererSpec) and not workers else renderer
+        if workers and self.spec is None:
+            raise ValueError("a pool of render processes needs a RendererSpec (each process builds its own renderer)")
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="clips")
+        self._pool: Any = None
+        self._ready: Any = None
         self._futures: dict[int, Future[None]] = {}
         self._lock = threading.Lock()
+        self.seconds: list[float] = []
+        """Render time of each clip the pool made (seconds), for the statistics."""
+
+    def _executor(self) -> Any:
+        if self._pool is None:
+            if self.workers:
+                import multiprocessing
+
+                # spawn: this process runs server threads, which fork would copy mid-flight.
+                os.environ.setdefault("LP_NUM_THREADS", "1")
+                context = multiprocessing.get_context("spawn")
+                self._ready = context.Value("i", 0)
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=_start_worker,
+                                                 initargs=(self.spec, self._ready))
+            else:
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="clips")
+        return self._pool
+
+    @property
+    def ready(self) -> bool:
+        """Whether every render process has started (its simulator loaded, its GL context made)."""
+        return not self.workers or (self._ready is not None and self._ready.value >= self.workers)
 
     def path(self, query_id: int, segment: int) -> Path:
         assert isinstance(query_id, int) and segment in (1, 2)
@@ -227,9 +320,55 @@ class ClipCache:
         with self._lock:
             future = self._futures.get(query_id)
             if future is None or (future.done() and future.exception() is not None):
-                future = self._pool.submit(self._render, query_id)
+                future = self._submit(query_id)
                 self._futures[query_id] = future
             return future
+
+    def _submit(self, query_id: int) -> Future[None]:
+        done: Future[None] = Future()
+        missing = [segment for segment in (1, 2) if not self.path(query_id, segment).is_file()]
+        if not missing:
+            done.set_result(None)
+            return done
+        try:
+            arrays = self.store.arrays(query_id)
+            states = {segment: arrays.get(f"physics_{segment}") for segment in missing}
+            if any(value is None for value in states.values()):
+                raise ClipError(f"query {query_id} was stored without simulator states: it has no clip")
+        except Exception as exc:  # noqa: BLE001 - reported through the future, as a render error is
+            done.set_exception(exc)
+            return done
+        parts = [self._submit_clip(states[segment], self.path(query_id, segment)) for segment in missing]
+        remaining = [len(parts)]
+
+        def finished(part: Future[Any]) -> None:
+            with self._lock:
+                remaining[0] -= 1
+                last = remaining[0] == 0
+            if part.exception() is not None and not done.done():
+                done.set_exception(part.exception())
+            elif isinstance(part.result(), float):
+                self.seconds.append(part.result())
+            if last and not done.done():
+                done.set_result(None)
+
+        for part in parts:
+            part.add_done_callback(finished)
+        return done
+
+    def _submit_clip(self, states: np.ndarray, path: Path) -> Future[Any]:
+        if not self.workers:
+            return self._executor().submit(self._render_here, states, path)
+        try:
+            return self._executor().submit(_render_clip, states, str(path), self.fps)
+        except BrokenProcessPool:  # a render process died (killed, out of memory): a new pool
+            self._pool = None
+            return self._executor().submit(_render_clip, states, str(path), self.fps)
+
+    def _render_here(self, states: np.ndarray, path: Path) -> float:
+        started = time.perf_counter()
+        encode_mp4(self.renderer.render(states), path, self.fps)
+        return time.perf_counter() - started
 
     def get(self, query_id: int, segment: int, timeout: float = 120.0) -> Path:
         """The clip of the query's first (1) or second (2) segment, rendered if need be."""
@@ -239,13 +378,18 @@ class ClipCache:
         return path
 
     def warm(self) -> None:
-        """Load the simulator and make the GL context now, on the render thread, so the first
-        clip asked for does not pay for them (~8 s for dm_control on a loaded 2-core machine)."""
-        self._pool.submit(self.renderer.warm)
+        """Start the render processes now (each loads the simulator and makes its GL context,
+        ~8 s for dm_control on a loaded 2-core machine), so the first clip does not wait for it."""
+        pool = self._executor()
+        if self.workers:
+            for _ in range(self.workers):
+                pool.submit(time.sleep, 0)  # each submit starts one more process, up to ``workers``
+        else:
+            pool.submit(self.renderer.warm)
 
-    def watch(self, ahead: int = 3, every: float = 1.0) -> None:
-        """Render the next ``ahead`` open queries as soon as the trainer posts them (a daemon
-        thread polling the store), before any page asks for them."""
+    def watch(self, ahead: int = 256, every: float = 0.5) -> None:
+        """Render every open query (up to ``ahead``) as soon as the trainer posts it, in the
+        order labellers are given them: a daemon thread polling the store."""
 
         def loop() -> None:
             while True:
@@ -258,15 +402,6 @@ class ClipCache:
 
         threading.Thread(target=loop, daemon=True, name="clips-watch").start()
 
-    def _render(self, query_id: int) -> None:
-        if self.path(query_id, 1).is_file() and self.path(query_id, 2).is_file():
-            return
-        arrays = self.store.arrays(query_id)
-        for segment in (1, 2):
-            states = arrays.get(f"physics_{segment}")
-            if states is None:
-                raise ClipError(f"query {query_id} was stored without simulator states: it has no clip")
-            encode_mp4(self.renderer.render(states), self.path(query_id, segment), self.fps)
-
     def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)

@@ -20,6 +20,9 @@ MODES = ("wait", "async")
 ``async``: the queries are posted, training goes on with the current reward, and the answers
 are picked up at the next session (rl-teacher's way)."""
 
+CLIP_QUALITIES = ("fast", "full")
+"""``human.clip_quality``: ``fast`` leaves out shadows and multisampling, ``full`` renders as the task does."""
+
 _HOST = re.compile(r"^[A-Za-z0-9.:\-]{1,253}$")
 
 
@@ -52,8 +55,22 @@ class HumanConfig:
     """Height and width of each segment's video, pixels."""
     fps: float = 25.0
     """Frame rate the clips play at (shown on the page with the slow-down against real time)."""
+    render_workers: int = 0
+    """Processes that render clips ahead of the labellers (0: the idle cores; in ``wait`` mode
+    the trainer is idle while a session waits, in ``async`` mode it keeps ``threads`` cores)."""
+    clip_quality: str = "fast"
+    """``fast`` (default): clips without shadows and multisampling, 2.4x faster to render on a
+    CPU (walker, 256 px, llvmpipe: 9.5 vs 23 ms a frame, measured), so a labeller never waits for
+    them; ``full``: the task's own rendering (as pixel observations are rendered)."""
     instruction: str = ""
     """Text shown above the clips (empty: a default naming the task)."""
+    gold_per_session: int = 0
+    """Gold queries per session (0 = off, the default): pairs whose true returns differ clearly,
+    drawn from the replay buffer and mixed in among every session's queries, so a labeller sees
+    them as ordinary queries; their answers are never used for training (nor logged) and
+    measure each labeller's accuracy against the true return (``reedrl label RUN --stats``).
+    With ``pebble.teacher=human`` (a recorded synthetic run posts none). Our own quality
+    control, with no paper source."""
     record: bool = False
     """With a synthetic teacher: keep every session's queries, with their segments' simulator
     states, in the labelling store (``RUN/human/labels.sqlite``) so that people can relabel the
@@ -79,6 +96,12 @@ class HumanConfig:
             raise ConfigError(f"human.redundancy must be an integer in [1, 10], got {self.redundancy!r}")
         if isinstance(self.clip_size, bool) or not isinstance(self.clip_size, int) or not 16 <= self.clip_size <= 1024:
             raise ConfigError(f"human.clip_size must be an integer in [16, 1024], got {self.clip_size!r}")
+        if isinstance(self.render_workers, bool) or not isinstance(self.render_workers, int) or not 0 <= self.render_workers <= 64:
+            raise ConfigError(f"human.render_workers must be an integer in [0, 64], got {self.render_workers!r}")
+        if self.clip_quality not in CLIP_QUALITIES:
+            raise ConfigError(f"human.clip_quality {self.clip_quality!r}; valid choices: {', '.join(CLIP_QUALITIES)}")
+        if isinstance(self.gold_per_session, bool) or not isinstance(self.gold_per_session, int) or not 0 <= self.gold_per_session <= 20:
+            raise ConfigError(f"human.gold_per_session must be an integer in [0, 20], got {self.gold_per_session!r}")
         if not isinstance(self.record, bool):
             raise ConfigError(f"human.record must be true or false, got {self.record!r}")
         if len(self.instruction) > 500:

@@ -81,7 +81,9 @@ class TeacherFit:
 
 
 def answers_with_rewards(store: LabelStore) -> list[dict[str, Any]]:
-    """Every answer with the true rewards of the clips shown left and right ``(H,)``."""
+    """Every answer with the true rewards of the clips shown left and right ``(H,)``; gold
+    queries' answers too (``human.gold_per_session``): never trained on, but real answers of
+    the labeller to pairs whose returns are known like any other's."""
     rows = []
     cache: dict[int, dict[str, np.ndarray]] = {}
     for answer in store.answers():

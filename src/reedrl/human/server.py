@@ -5,7 +5,10 @@ Routes (JSON unless said otherwise):
 - ``GET /``: the labelling page (``?token=`` once when a token is set: it is swapped for an
   HttpOnly, SameSite=Strict cookie and the page reloads without it);
 - ``GET /api/health``: liveness, no data;
-- ``GET /api/state``: instruction, frame rates, progress of the newest session, statistics;
+- ``GET /api/state[?labeller=NAME]``: instruction, frame rates, progress of the session being
+  labelled, that labeller's answers and mean time per label, agreement;
+- ``GET /api/stats`` (JSON) and ``GET /stats`` (a page of it): per labeller, answers, time per
+  label, gold accuracy and agreement with others (``reedrl label RUN --stats`` prints the same);
 - ``POST /api/next`` ``{labeller}``: lease a query (or ``{"query": null}``: nothing to label);
 - ``GET /api/clip/{query_id}/{left|right}``: a clip (MP4, Range requests answered with 206);
 - ``POST /api/answer`` ``{query_id, labeller, choice, client_id, ms, replays}``;
@@ -124,9 +127,11 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
         client_id: str = Field(pattern=r"^[A-Za-z0-9\-]{8,64}$")
         ms: int | None = Field(default=None, ge=0, le=86_400_000)
         replays: int = Field(default=0, ge=0, le=10_000)
+        wait_ms: int | None = Field(default=None, ge=0, le=86_400_000)
 
     app = FastAPI(docs_url=None, redoc_url=None, openapi_url=None)
     page = resources.files("reedrl.human").joinpath("static/label.html").read_text()
+    stats_html = resources.files("reedrl.human").joinpath("static/stats.html").read_text()
     allowed = {host.lower() for host in settings.allowed_hosts}
     public_origins = tuple(origin for origin in map(_origin, settings.public_origins) if origin)  # never "" (opaque)
     token = settings.token
@@ -212,7 +217,9 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
             name = invitee(given)
             if name is None and not (token is not None and hmac.compare_digest(given.encode(), token.encode())):
                 return Response("wrong token", status_code=401, media_type="text/plain")
-            # An invitation fixes the page's labeller name.
+            # An invitation fixes the page's labeller name; else a valid ?labeller= is kept.
+            asked = request.query_params.get("labeller", "")
+            name = name or (asked if LABELLER.match(asked) else None)
             response = RedirectResponse("/" if name is None else f"/?labeller={name}", status_code=303)
             response.set_cookie(COOKIE, given, httponly=True, samesite="strict")
             return response
@@ -224,19 +231,40 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
 
     @app.get("/api/health")
     def health() -> dict[str, Any]:
-        return {"ok": True}
+        return {"ok": True, "clips_ready": bool(getattr(clips, "ready", True))}
+
+    def mine(labeller: str | None) -> dict[str, Any] | None:
+        """The labeller's own figures (answers, mean time per label), from the store: the page
+        shows these, so they survive a reload and agree with ``--stats``."""
+        if labeller is None or not LABELLER.match(labeller):
+            return None
+        for row in store.labeller_stats()["labellers"]:
+            if row["labeller"] == labeller:
+                return {"answers": row["answers"], "ms_mean": row["ms_mean"]}
+        return {"answers": 0, "ms_mean": None}
 
     @app.get("/api/state")
-    def state(request: Request) -> dict[str, Any]:
+    def state(request: Request, labeller: str | None = None) -> dict[str, Any]:
+        fixed = invitee(credential(request))
         return {
-            "labeller": invitee(credential(request)),
+            "labeller": fixed,
             "instruction": settings.instruction,
             "fps": settings.fps,
             "real_fps": settings.real_fps,
             "progress": store.progress(),
+            "mine": mine(fixed or labeller),
             "agreement": store.agreement(),
             "trainer": store.meta().get("trainer_status", "unknown"),
         }
+
+    @app.get("/api/stats")
+    def stats() -> dict[str, Any]:
+        return store.labeller_stats()
+
+    @app.get("/stats")
+    def stats_page() -> Any:
+        return HTMLResponse(stats_html, headers={"Cache-Control": "no-store", "Content-Security-Policy":
+                                                 "default-src 'self'; style-src 'unsafe-inline'; script-src 'unsafe-inline'"})
 
     @app.post("/api/next")
     def next_query(body: NextBody, request: Request) -> dict[str, Any]:
@@ -256,7 +284,8 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
                 "session_answered": shown.session_answered,
                 "left": f"/api/clip/{shown.query_id}/left",
                 "right": f"/api/clip/{shown.query_id}/right",
-            }
+            },
+            "progress": store.progress(),
         }
 
     @app.get("/api/clip/{query_id}/{side}")
@@ -270,14 +299,15 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
     @app.post("/api/answer")
     def answer(body: AnswerBody, request: Request) -> dict[str, Any]:
         acting_as(request, body.labeller)
-        stored, created = store.answer(body.query_id, body.labeller, body.choice, body.client_id, body.ms, body.replays)
+        stored, created = store.answer(body.query_id, body.labeller, body.choice, body.client_id, body.ms, body.replays,
+                                       wait_ms=body.wait_ms)
         # The store has committed: only now is the answer acknowledged.
-        return {"ok": True, "created": created, "answer": stored, "progress": store.progress()}
+        return {"ok": True, "created": created, "answer": stored, "progress": store.progress(), "mine": mine(body.labeller)}
 
     @app.post("/api/undo")
     def undo(body: NextBody, request: Request) -> dict[str, Any]:
         acting_as(request, body.labeller)
-        return {"ok": True, "query_id": store.undo(body.labeller)}
+        return {"ok": True, "query_id": store.undo(body.labeller), "progress": store.progress()}
 
     return app
 
@@ -285,7 +315,7 @@ def create_app(store: LabelStore, clips: Any, settings: ServerSettings) -> Any:
 # ---------------------------------------------------------------------- running one
 def open_run(run_dir: Path, lease_s: float | None = None) -> tuple[LabelStore, Any, ServerSettings]:
     """The store, clip cache and settings of ``run_dir``'s labelling (``RUN/human/``)."""
-    from reedrl.human.clips import ClipCache, Renderer
+    from reedrl.human.clips import ClipCache, RendererSpec, clip_workers
 
     folder = Path(run_dir) / "human"
     path = folder / "labels.sqlite"
@@ -297,10 +327,15 @@ def open_run(run_dir: Path, lease_s: float | None = None) -> tuple[LabelStore, A
         store.lease_s = lease_s
     elif "lease_s" in meta:
         store.lease_s = float(meta["lease_s"])
-    renderer = Renderer(meta["task"], int(meta.get("clip_size", 256)), meta.get("episode_length"), int(meta.get("env_seed", 0)),
-                        env_kwargs=meta.get("env_kwargs") or {})
+    spec = RendererSpec(meta["task"], int(meta.get("clip_size", 256)), meta.get("episode_length"), int(meta.get("env_seed", 0)),
+                        env_kwargs=meta.get("env_kwargs") or {}, quality=meta.get("clip_quality", "full"))
     fps = float(meta.get("fps", 25.0))
-    clips = ClipCache(store, folder / "clips", renderer, fps)
+    # The trainer says how many cores it leaves (human.render_workers); once it has finished, all.
+    training = meta.get("trainer_status", "finished") != "finished"
+    workers = int(meta["render_workers"]) if training and meta.get("render_workers") else clip_workers(0, None, True)
+    if spec.task.startswith("toy/"):
+        workers = 0  # numpy squares, no GL: a thread of this process draws them in microseconds
+    clips = ClipCache(store, folder / "clips", spec, fps, workers=workers)
     settings = ServerSettings(instruction=meta.get("instruction", ""), fps=fps, real_fps=meta.get("real_fps"))
     return store, clips, settings
 

@@ -17,6 +17,14 @@ person's labels survive a crash of either process:
 Left and right on the page are randomised per query (``swapped``: the first segment is shown
 on the right) and recorded; :func:`label_of` turns an on-screen choice into reedrl's label
 (1.0 = the first segment preferred, 0.0 the second, 0.5 equal, nan skipped).
+
+Gold queries (``human.gold_per_session``) are stored beside the session's queries with
+``gold = 1`` and their true answer ``gold_label`` (1.0: the first segment has the higher true
+return, else 0.0). Labellers get every open query in ``(session, rank, id)`` order, where a
+query's ``rank`` is its index and a gold query's is drawn among them, so gold queries come
+mixed in with the others; :meth:`LabelStore.labeller_stats` scores each labeller against them.
+A store made before these columns existed gets them when it is opened (``ALTER TABLE``), its
+queries ranked by their index, so old runs open, serve and resume as before.
 """
 
 from __future__ import annotations
@@ -40,7 +48,21 @@ from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.errors import ReedrlError
 
 CHOICES = ("left", "right", "equal", "skip")
+_ORDER = "q.session, COALESCE(q.rank, q.idx), q.id"
+"""The order labellers get open queries in (``rank`` NULL only in rows an older reedrl wrote
+into a store this one has migrated: ranked at their index, as it served them)."""
 LABELLER = re.compile(r"^[A-Za-z0-9_.\-]{1,32}$")
+
+_ADDED_QUERY_COLUMNS = (
+    ("gold", "INTEGER NOT NULL DEFAULT 0 CHECK (gold IN (0, 1))"),
+    ("gold_label", "REAL"),
+    ("rank", "REAL"),
+)
+"""Columns of ``query`` added after the first stores were written: created with the table,
+and added to an older store's table when it is opened (:meth:`LabelStore._migrate`)."""
+_ADDED_ANSWER_COLUMNS = (
+    ("wait_ms", "INTEGER"),  # how long the labeller waited for the query's clips to play
+)
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -56,7 +78,8 @@ CREATE TABLE IF NOT EXISTS query (
     needed INTEGER NOT NULL CHECK (needed >= 1),
     created REAL NOT NULL,
     closed INTEGER NOT NULL DEFAULT 0,
-    segments BLOB NOT NULL
+    segments BLOB NOT NULL,
+    """ + ",\n    ".join(f"{name} {definition}" for name, definition in _ADDED_QUERY_COLUMNS) + """
 );
 CREATE TABLE IF NOT EXISTS lease (
     query INTEGER NOT NULL REFERENCES query(id),
@@ -75,6 +98,7 @@ CREATE TABLE IF NOT EXISTS answer (
     ms INTEGER,
     replays INTEGER NOT NULL DEFAULT 0,
     client_id TEXT NOT NULL UNIQUE,
+    wait_ms INTEGER,
     UNIQUE (query, labeller)
 );
 CREATE TABLE IF NOT EXISTS event (
@@ -115,6 +139,12 @@ class PostedQuery:
     """``(l, P)`` float64 simulator states of the first segment's steps (for its clip)."""
     physics_2: np.ndarray | None
     swapped: bool
+    gold: bool = False
+    """A gold query (never used for training): its answers measure the labeller's accuracy."""
+    gold_label: float | None = None
+    """A gold query's true answer: 1.0 when the first segment has the higher true return, else 0.0."""
+    rank: float | None = None
+    """Where labellers get it within its session (ascending; None: at its ``index``)."""
 
     @property
     def key(self) -> str:
@@ -133,6 +163,8 @@ class Shown:
     query_id: int
     session: int
     index: int
+    """Its place (0-based) in the order the session's queries are served in: its own index in
+    a session without gold queries; never a gold query's stored index, which would tell it apart."""
     session_size: int
     session_answered: int
 
@@ -187,6 +219,22 @@ class LabelStore:
         with self._transaction() as db:
             for statement in filter(str.strip, _SCHEMA.split(";")):
                 db.execute(statement)
+            self._migrate(db)
+
+    @staticmethod
+    def _migrate(db: sqlite3.Connection) -> None:
+        """Bring a store written by an older reedrl to the current schema, in the opening
+        transaction (``BEGIN IMMEDIATE``: a trainer and a server opening it at once do not both
+        add a column). Its queries are ranked at their index, the order they were served in."""
+        present = {row[1] for row in db.execute("PRAGMA table_info(query)")}
+        for name, definition in _ADDED_QUERY_COLUMNS:
+            if name not in present:
+                db.execute(f"ALTER TABLE query ADD COLUMN {name} {definition}")
+        present = {row[1] for row in db.execute("PRAGMA table_info(answer)")}
+        for name, definition in _ADDED_ANSWER_COLUMNS:
+            if name not in present:
+                db.execute(f"ALTER TABLE answer ADD COLUMN {name} {definition}")
+        db.execute("UPDATE query SET rank = idx WHERE rank IS NULL")
 
     def close(self) -> None:
         with self._lock:
@@ -239,15 +287,24 @@ class LabelStore:
                 for side, segment in (("1", first), ("2", second)):
                     if segment.frames is not None:
                         arrays[f"frames_{side}"] = segment.frames[0]
+                if query.gold and query.gold_label not in (0.0, 1.0):
+                    raise StoreError(f"gold query {query.key}: gold_label must be 0.0 or 1.0, got {query.gold_label!r}")
                 db.execute(
-                    "INSERT OR IGNORE INTO query (key, session, idx, step, start_1, start_2, swapped, needed, created, segments)"
-                    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "INSERT OR IGNORE INTO query (key, session, idx, step, start_1, start_2, swapped, needed, created, segments,"
+                    " gold, gold_label, rank) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (query.key, query.session, query.index, query.step, int(first.start_indices[0]),
-                     int(second.start_indices[0]), int(query.swapped), needed, now, _pack(arrays)),
+                     int(second.start_indices[0]), int(query.swapped), needed, now, _pack(arrays), int(query.gold),
+                     float(query.gold_label) if query.gold else None,
+                     float(query.index if query.rank is None else query.rank)),
                 )
                 ids.append(db.execute("SELECT id FROM query WHERE key = ?", (query.key,)).fetchone()[0])
             db.execute("INSERT INTO event (at, kind, detail) VALUES (?, 'post', ?)", (now, json.dumps({"ids": ids})))
         return ids
+
+    def start_pairs(self, before_session: int) -> set[tuple[int, int]]:
+        """The segments' start indices ``(start_1, start_2)`` of every query of the sessions
+        before ``before_session`` (gold ones included)."""
+        return {(a, b) for a, b in self._read("SELECT start_1, start_2 FROM query WHERE session < ?", (before_session,))}
 
     def done(self, query_ids: Sequence[int]) -> list[int]:
         """Those of ``query_ids`` with all the answers they need."""
@@ -310,29 +367,31 @@ class LabelStore:
         return _unpack(rows[0][0])
 
     def query_row(self, query_id: int) -> dict[str, Any]:
-        rows = self._read(
-            "SELECT id, key, session, idx, step, start_1, start_2, swapped, needed, closed FROM query WHERE id = ?", (query_id,)
-        )
+        """The query's identity and state (``gold`` 0 or 1; ``gold_label`` None unless gold)."""
+        names = ("id", "key", "session", "idx", "step", "start_1", "start_2", "swapped", "needed", "closed", "gold",
+                 "gold_label", "rank")
+        rows = self._read(f"SELECT {', '.join(names)} FROM query WHERE id = ?", (query_id,))
         if not rows:
             raise NotFound(f"no query {query_id}")
-        names = ("id", "key", "session", "idx", "step", "start_1", "start_2", "swapped", "needed", "closed")
         return dict(zip(names, rows[0], strict=True))
 
-    def answers(self) -> list[dict[str, Any]]:
-        """Every answer with its query's identity (export, teacher fit)."""
+    def answers(self, include_gold: bool = True) -> list[dict[str, Any]]:
+        """Every answer with its query's identity (export, teacher fit); ``gold`` says whether
+        its query is a gold one (``include_gold=False``: those left out)."""
         rows = self._read(
-            "SELECT a.query, q.session, q.idx, q.swapped, a.labeller, a.choice, a.shown_at, a.answered_at, a.ms, a.replays"
-            " FROM answer a JOIN query q ON q.id = a.query ORDER BY a.id"
+            "SELECT a.query, q.session, q.idx, q.swapped, a.labeller, a.choice, a.shown_at, a.answered_at, a.ms, a.replays, a.wait_ms,"
+            " q.gold FROM answer a JOIN query q ON q.id = a.query" + ("" if include_gold else " WHERE q.gold = 0") + " ORDER BY a.id"
         )
-        names = ("query", "session", "index", "swapped", "labeller", "choice", "shown_at", "answered_at", "ms", "replays")
-        return [dict(zip(names, row, strict=True)) for row in rows]
+        names = ("query", "session", "index", "swapped", "labeller", "choice", "shown_at", "answered_at", "ms", "replays", "wait_ms",
+                 "gold")
+        return [{**dict(zip(names, row, strict=True)), "gold": bool(row[-1])} for row in rows]
 
     # ------------------------------------------------------------------ labeller side
     def next_query(self, labeller: str, now: float | None = None) -> Shown | None:
         """Lease the labeller a query: the one it holds already (a reloaded page gets its
-        lease back), else the oldest open query that needs more answers, that it has not
-        answered, and that is not leased to as many others as it still needs. None: nothing
-        to label now."""
+        lease back), else the first open query, in ``(session, rank, id)`` order (gold queries
+        mixed in), that needs more answers, that it has not answered, and that is not leased to
+        as many others as it still needs. None: nothing to label now."""
         _check_labeller(labeller)
         now = self.clock() if now is None else now
         with self._transaction() as db:
@@ -351,7 +410,7 @@ class LabelStore:
                     " AND NOT EXISTS (SELECT 1 FROM answer a WHERE a.query = q.id AND a.labeller = ?)"
                     " AND (SELECT COUNT(*) FROM answer a WHERE a.query = q.id)"
                     "   + (SELECT COUNT(*) FROM lease l WHERE l.query = q.id AND l.labeller != ?) < q.needed"
-                    " ORDER BY q.session, q.idx, q.id LIMIT 1",
+                    f" ORDER BY {_ORDER} LIMIT 1",
                     (labeller, labeller),
                 ).fetchone()
                 if row is None:
@@ -368,18 +427,19 @@ class LabelStore:
         rows = self._read(
             "SELECT q.id FROM query q WHERE q.closed = 0 AND q.id != ? AND NOT EXISTS"
             " (SELECT 1 FROM answer a WHERE a.query = q.id) AND NOT EXISTS (SELECT 1 FROM lease l WHERE l.query = q.id)"
-            " ORDER BY q.session, q.idx, q.id LIMIT ?",
+            f" ORDER BY {_ORDER} LIMIT ?",
             (after, count),
         )
         return [row[0] for row in rows]
 
     def answer(
         self, query_id: int, labeller: str, choice: str, client_id: str, ms: int | None = None, replays: int = 0,
-        now: float | None = None,
+        now: float | None = None, wait_ms: int | None = None,
     ) -> tuple[dict[str, Any], bool]:
         """Record one answer in its own transaction; returns ``(the answer, created)``, after
-        the commit. A resend with the same ``client_id`` returns the stored answer
-        (``created`` False). Raises :class:`NotFound` for an unknown query and
+        the commit. ``ms``: from both clips playing to the answer (the page's measure);
+        ``wait_ms``: from the query shown to its clips playing. A resend with the same
+        ``client_id`` returns the stored answer (``created`` False). Raises :class:`NotFound` for an unknown query and
         :class:`Conflict` for a second answer, an answer to a closed query, or to a query
         leased to someone else."""
         _check_labeller(labeller)
@@ -411,9 +471,9 @@ class LabelStore:
             if mine is None and count + others >= needed:
                 raise Conflict(f"query {query_id} is leased to another labeller")
             db.execute(
-                "INSERT INTO answer (query, labeller, choice, shown_at, answered_at, ms, replays, client_id)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (query_id, labeller, choice, mine[0] if mine else None, now, ms, replays, client_id),
+                "INSERT INTO answer (query, labeller, choice, shown_at, answered_at, ms, replays, client_id, wait_ms)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (query_id, labeller, choice, mine[0] if mine else None, now, ms, replays, client_id, wait_ms),
             )
             db.execute("DELETE FROM lease WHERE query = ? AND labeller = ?", (query_id, labeller))
         return {"query": query_id, "labeller": labeller, "choice": choice}, True
@@ -444,7 +504,13 @@ class LabelStore:
         return query_id
 
     def _shown(self, db: sqlite3.Connection, query_id: int) -> Shown:
-        session, index = db.execute("SELECT session, idx FROM query WHERE id = ?", (query_id,)).fetchone()
+        session, rank = db.execute("SELECT session, COALESCE(rank, idx) FROM query WHERE id = ?", (query_id,)).fetchone()
+        # Its place in the order labellers get the session's queries, not its stored index: a
+        # gold query's index (after the session's M) would give it away to the page.
+        index = db.execute(
+            "SELECT COUNT(*) FROM query WHERE session = ? AND (COALESCE(rank, idx) < ? OR (COALESCE(rank, idx) = ? AND id < ?))",
+            (session, rank, rank, query_id),
+        ).fetchone()[0]
         size = db.execute("SELECT COUNT(*) FROM query WHERE session = ?", (session,)).fetchone()[0]
         answered = db.execute(
             "SELECT COUNT(*) FROM query q WHERE q.session = ? AND (SELECT COUNT(*) FROM answer a WHERE a.query = q.id) >= q.needed",
@@ -454,16 +520,18 @@ class LabelStore:
 
     # ------------------------------------------------------------------ statistics
     def progress(self) -> dict[str, Any]:
-        """The newest session's size and answered count, and what is open overall."""
+        """The session being labelled (the oldest with a query still needing answers, else the
+        newest): its size and answered count, and what is open overall. The page shows only
+        this, so every labeller sees the same figures."""
         rows = self._read(
-            "SELECT q.session, COUNT(*), SUM((SELECT COUNT(*) FROM answer a WHERE a.query = q.id) >= q.needed)"
-            " FROM query q GROUP BY q.session ORDER BY q.session DESC LIMIT 1"
+            "SELECT q.session, COUNT(*), SUM(n.answers >= q.needed), SUM(q.closed = 0 AND n.answers < q.needed)"
+            " FROM query q JOIN (SELECT q2.id, (SELECT COUNT(*) FROM answer a WHERE a.query = q2.id) AS answers"
+            " FROM query q2) n ON n.id = q.id GROUP BY q.session ORDER BY q.session"
         )
-        open_rows = self._read(
-            "SELECT COUNT(*) FROM query q WHERE q.closed = 0 AND (SELECT COUNT(*) FROM answer a WHERE a.query = q.id) < q.needed"
-        )
-        session, size, answered = rows[0] if rows else (None, 0, 0)
-        return {"session": session, "size": size, "answered": int(answered or 0), "open": open_rows[0][0]}
+        if not rows:
+            return {"session": None, "size": 0, "answered": 0, "open": 0}
+        session, size, answered, _ = next((row for row in rows if row[3]), rows[-1])
+        return {"session": session, "size": size, "answered": int(answered or 0), "open": sum(int(row[3] or 0) for row in rows)}
 
     def agreement(self) -> dict[str, float]:
         """Redundancy statistics over queries answered (not skipped) by two or more labellers:
@@ -482,6 +550,75 @@ class LabelStore:
                     agree += labels[i] == labels[j]
         queries = sum(len(v) > 1 for v in by_query.values())
         return {"agreement/queries": float(queries), "agreement/pairwise": agree / pairs if pairs else math.nan}
+
+    def labeller_stats(self) -> dict[str, Any]:
+        """Per-labeller quality statistics (``reedrl label RUN --stats``, the server's ``/api/stats``)::
+
+            {"queries": int, "gold_queries": int, "labellers": [{"labeller", "answers", "skips",
+             "equals", "ms_median", "ms_mean", "gold_answers", "gold_correct", "gold_accuracy",
+             "gold_interval", "agreement_answers", "agreement"}, ...]}
+
+        ``queries`` counts every stored query, gold ones included, ``gold_queries`` those; the
+        labellers are sorted by name. Per labeller, over all its answers (it cannot tell gold
+        queries apart): ``answers``, ``skips``, ``equals``, and the median and mean time to
+        answer ``ms_*`` over the answers that recorded one (None without any).
+
+        Gold queries: ``gold_answers`` counts every answer to one, ``gold_correct`` those that
+        chose the side with the higher true return. ``gold_accuracy`` is ``gold_correct`` over
+        the gold answers that chose a side: an equal or a skip is counted in ``gold_answers`` but
+        is neither right nor wrong, since the person said they could not tell rather than picked
+        the worse clip (so a labeller's skips show in ``skips``, not as a lower accuracy);
+        ``gold_interval`` is its 95% Wilson score interval ``[low, high]``. Both None without a
+        gold answer that chose a side.
+
+        ``agreement``: over the labeller's non-skip answers to queries that at least one other
+        labeller answered without skipping too (``agreement_answers`` of them; needs
+        ``human.redundancy`` > 1 or ``reedrl label --relabel``), the share of (its answer, another
+        labeller's answer) pairs with the same label (None without such answers).
+        """
+        from reedrl.reports.stats import wilson_interval
+
+        total, gold_total = self._read("SELECT COUNT(*), COALESCE(SUM(gold), 0) FROM query")[0]
+        rows = self._read(
+            "SELECT a.query, a.labeller, a.choice, a.ms, q.swapped, q.gold, q.gold_label"
+            " FROM answer a JOIN query q ON q.id = a.query ORDER BY a.id"
+        )
+        decided_by_query: dict[int, list[tuple[str, float]]] = {}
+        for query, labeller, choice, _, swapped, _, _ in rows:
+            label = label_of(choice, bool(swapped))
+            if not math.isnan(label):
+                decided_by_query.setdefault(query, []).append((labeller, label))
+        labellers = []
+        for name in sorted({row[1] for row in rows}):
+            mine = [row for row in rows if row[1] == name]
+            times = [row[3] for row in mine if row[3] is not None]
+            gold = [row for row in mine if row[5]]
+            sided = [row for row in gold if row[2] in ("left", "right")]
+            correct = sum(label_of(choice, bool(swapped)) == gold_label for _, _, choice, _, swapped, _, gold_label in sided)
+            compared = same = answers_compared = 0
+            for query, _, choice, _, swapped, _, _ in mine:
+                label = label_of(choice, bool(swapped))
+                others = [other for who, other in decided_by_query.get(query, []) if who != name]
+                if math.isnan(label) or not others:
+                    continue
+                answers_compared += 1
+                compared += len(others)
+                same += sum(other == label for other in others)
+            labellers.append({
+                "labeller": name,
+                "answers": len(mine),
+                "skips": sum(row[2] == "skip" for row in mine),
+                "equals": sum(row[2] == "equal" for row in mine),
+                "ms_median": float(np.median(times)) if times else None,
+                "ms_mean": float(np.mean(times)) if times else None,
+                "gold_answers": len(gold),
+                "gold_correct": int(correct),
+                "gold_accuracy": correct / len(sided) if sided else None,
+                "gold_interval": list(wilson_interval(int(correct), len(sided))) if sided else None,
+                "agreement_answers": answers_compared,
+                "agreement": same / compared if compared else None,
+            })
+        return {"queries": int(total), "gold_queries": int(gold_total), "labellers": labellers}
 
 
 def _check_labeller(labeller: str) -> None:

@@ -16,6 +16,12 @@ as a :class:`~reedrl.teachers.base.QueryTeacher`. At each session it
    "already returned", so a crash between the store and the log neither loses nor
    duplicates a label.
 
+With ``human.gold_per_session=k`` each session also posts k gold queries (:func:`gold_pairs`):
+pairs from the replay buffer whose true returns differ clearly, served mixed in among the
+session's queries. The session waits for them like the others, but they are never returned
+(never trained on, never in the preference log): their answers only score the labellers
+(:meth:`~reedrl.human.store.LabelStore.labeller_stats`).
+
 The trainer runs the labelling server as a child process (``python -m
 reedrl.human.server``) in its own session; it ends when the trainer ends, also on SIGKILL
 (it watches its parent), and a resumed trainer starts it again on the same port.
@@ -39,7 +45,7 @@ import numpy as np
 
 from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.errors import ConfigError
-from reedrl.human.clips import ffmpeg_exe, state_capture
+from reedrl.human.clips import clip_workers, ffmpeg_exe, state_capture
 from reedrl.human.config import HumanConfig, is_loopback
 from reedrl.human.server import TOKEN_ENV, ServerError, check_port, free_port, require_extra
 from reedrl.human.store import LabelStore, PostedQuery
@@ -103,7 +109,7 @@ def real_fps(task: str, env: Any) -> float | None:
 
 
 def open_run_store(run_dir: Path, config: HumanConfig, task: str, seed: int, episode_length: int | None,
-                   fps_real: float | None, env_kwargs: dict[str, Any] | None = None) -> LabelStore:
+                   fps_real: float | None, env_kwargs: dict[str, Any] | None = None, threads: int | None = 1) -> LabelStore:
     """The run's labelling store (``RUN/human/labels.sqlite``) with what its server needs to
     render and explain the clips: the task, the env seed (MetaWorld's objects and goal), the
     clip settings and the instruction."""
@@ -112,7 +118,8 @@ def open_run_store(run_dir: Path, config: HumanConfig, task: str, seed: int, epi
         task=task, env_seed=derive_seed(seed, "env"), clip_size=config.clip_size, fps=config.fps, real_fps=fps_real,
         episode_length=episode_length, env_kwargs=dict(env_kwargs or {}),
         instruction=config.instruction or default_instruction(task), lease_s=config.lease_s, mode=config.mode,
-        trainer_status="training",
+        render_workers=clip_workers(config.render_workers, threads, trainer_idle=config.mode == "wait"),
+        clip_quality=config.clip_quality, trainer_status="training",
     )
     return store
 
@@ -120,6 +127,42 @@ def open_run_store(run_dir: Path, config: HumanConfig, task: str, seed: int, epi
 def shown_swapped(seed: int, session: int, index: int) -> bool:
     """Whether query ``index`` of ``session`` shows its first segment on the right (recorded)."""
     return bool(derive_seed(seed, "human-swap", session, index) % 2)
+
+
+GOLD_CANDIDATES = 20
+"""Random pairs drawn per gold query wanted: the k of the ``20 k`` with the largest true-return
+gap become the session's gold queries."""
+
+
+def gold_pairs(buffer: Any, count: int, length: int, rng: np.random.Generator, window: int = 0,
+               exclude: set[tuple[int, int]] | None = None) -> tuple[SegmentPairs, np.ndarray]:
+    """``count`` gold pairs of ``length``-step segments from ``buffer`` and their true labels.
+
+    Draws ``GOLD_CANDIDATES * count`` uniform pairs (as the query candidates are drawn:
+    :meth:`~reedrl.data.replay.ReplayBuffer.sample_segments`, the recent episodes) and keeps
+    the ``count`` with the largest absolute difference of true return, which must be > 0, over
+    the centre ``length - 2 window`` steps the person is shown (SURF's stored window aside). A
+    pair's label is 1.0 when its first segment has the higher return, else 0.0. A candidate
+    whose start indices, in either order, are in ``exclude`` (queries asked already) is passed
+    over. Fewer pairs come back only when fewer candidates qualify.
+    """
+    draws = GOLD_CANDIDATES * count
+    segments = buffer.sample_segments(2 * draws, length, rng)
+    candidates = SegmentPairs(segments.subset(np.arange(draws)), segments.subset(np.arange(draws, 2 * draws)))
+    centre = slice(window, length - window)
+    gap = (candidates.first.true_rewards[:, centre].astype(np.float64).sum(1)
+           - candidates.second.true_rewards[:, centre].astype(np.float64).sum(1))
+    chosen: list[int] = []
+    seen = set(exclude or ())
+    for i in np.argsort(-np.abs(gap), kind="stable"):
+        starts = (int(candidates.first.start_indices[i]), int(candidates.second.start_indices[i]))
+        if len(chosen) == count or gap[i] == 0:
+            break
+        if starts not in seen and starts[::-1] not in seen:  # a pair drawn twice is one gold query
+            seen.add(starts)
+            chosen.append(int(i))
+    index = np.array(chosen, dtype=np.int64)
+    return candidates.subset(index), (gap[index] > 0).astype(np.float64)
 
 
 def check_states(task: str, algo: str, vector_env: str, what: str) -> None:
@@ -159,12 +202,13 @@ class HumanTeacher:
         log: Log = _stderr,
         start_server: bool = True,
         env_kwargs: dict[str, Any] | None = None,
+        threads: int | None = 1,
     ) -> None:
         require_extra()
         ffmpeg_exe()
         self.config, self.run_dir, self.task = config, Path(run_dir), task
         self.segment_length, self.seed, self.log = segment_length, seed, log
-        self.store = open_run_store(self.run_dir, config, task, seed, episode_length, fps_real, env_kwargs)
+        self.store = open_run_store(self.run_dir, config, task, seed, episode_length, fps_real, env_kwargs, threads)
         self.token = config.token or (None if is_loopback(config.host) else run_token(self.run_dir / "human" / "token"))
         self.port = config.port or free_port(config.host)
         self._server: subprocess.Popen | None = None
@@ -181,7 +225,7 @@ class HumanTeacher:
         env = make_env(config.task, seed=0, episode_length=config.episode_length, env_kwargs=config.env_kwargs)
         return cls(config.human, run_dir, config.task, config.pebble.segment_length, config.seed,
                    episode_length=config.episode_length, fps_real=real_fps(config.task, env), log=log,
-                   env_kwargs=config.env_kwargs)
+                   env_kwargs=config.env_kwargs, threads=config.threads)
 
     # ------------------------------------------------------------------ the Teacher protocol
     def label(self, rewards_1: np.ndarray, rewards_2: np.ndarray) -> np.ndarray:
@@ -211,6 +255,11 @@ class HumanTeacher:
             )
             for index in range(len(queries))
         ]
+        if self.config.gold_per_session and len(queries):
+            posted += self._gold(context, queries)
+            # Posted in the order they are served, so that the query ids (which the page sees)
+            # interleave too and do not tell the gold ones apart.
+            posted.sort(key=lambda query: (query.index if query.rank is None else query.rank, query.gold))
         ids = self.store.post(posted, needed=self.config.redundancy)
         if self.config.mode == "wait" or context.session == 0:
             self._wait(ids, context.session)
@@ -261,16 +310,46 @@ class HumanTeacher:
             time.sleep(0.25)
         self.store.set_meta(trainer_status="training")
 
+    def _gold(self, context: QueryContext, queries: SegmentPairs) -> list[PostedQuery]:
+        """The session's gold queries, indices ``size`` .. ``size + k - 1`` (distinct keys), each
+        ranked uniformly among the session's ``size`` queries. Their own generator, seeded by
+        the run's seed and the session: the loop's random streams are untouched, and a resumed
+        session draws the same pairs from the same buffer, so their keys find the answers
+        given before the crash."""
+        size, length = len(queries), queries.first.length
+        rng = np.random.default_rng(derive_seed(self.seed, "human-gold", context.session))
+        window = context.window
+        # Never a pair asked before (the person would see it twice; a real one's label is
+        # trained on): the earlier sessions' queries and this session's. Not this session's gold
+        # queries, which a resumed session finds in the store and must draw again.
+        asked = self.store.start_pairs(before_session=context.session)
+        asked |= set(zip(queries.first.start_indices.tolist(), queries.second.start_indices.tolist(), strict=True))
+        pairs, labels = gold_pairs(context.buffer, self.config.gold_per_session, length, rng, window, exclude=asked)
+        ranks = rng.uniform(0.0, size, size=len(labels))
+        physics_1 = context.buffer.segment_sim_states(pairs.first.start_indices + window, length - 2 * window)
+        physics_2 = context.buffer.segment_sim_states(pairs.second.start_indices + window, length - 2 * window)
+        return [
+            PostedQuery(
+                context.session, size + j, context.step, pairs.subset(np.array([j])), physics_1[j], physics_2[j],
+                swapped=shown_swapped(self.seed, context.session, size + j), gold=True, gold_label=float(labels[j]),
+                rank=float(ranks[j]),
+            )
+            for j in range(len(labels))
+        ]
+
     def _collect(self, queries: SegmentPairs, context: QueryContext) -> tuple[SegmentPairs, np.ndarray]:
         logged = {tuple(pair) for pair in context.preferences.start_index_pairs().tolist()}
-        fresh = []
+        fresh, gold = [], []
         for query_id in self.store.answered():
             row = self.store.query_row(query_id)
-            if (row["start_1"], row["start_2"]) not in logged:
+            if row["gold"]:
+                if not row["closed"]:
+                    gold.append(query_id)  # closed like the others (no more undo), never trained on
+            elif (row["start_1"], row["start_2"]) not in logged:
                 fresh.append(query_id)
         pairs = [self.store.pair(query_id)[0] for query_id in fresh]
         labels = np.array([self.store.label(query_id) for query_id in fresh], dtype=np.float64)
-        self.store.close_queries(fresh)
+        self.store.close_queries(fresh + gold)
         if not pairs:
             return queries.subset(np.arange(0)), labels
         return SegmentPairs(_concat([p.first for p in pairs]), _concat([p.second for p in pairs])), labels

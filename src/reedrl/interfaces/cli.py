@@ -66,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--reward-trainer", help=_method_help("reward_trainer", "bt", "how the reward learns from labels"))
     train.add_argument("--reward-net", help=_method_help("reward_network", "base", "reward network"))
     train.add_argument("--reward-obs", help=_field_help("reward.obs", "the policy still acts on state; MUJOCO_GL defaults to egl"))
-    train.add_argument("--profile", default="paper", help="preset bundle: paper (default), bpref (B-Pref's PrefPPO settings) or demo (a few CPU minutes)")
+    train.add_argument("--profile", default="paper", help="preset bundle: paper (default), bpref (B-Pref's PrefPPO settings), demo (a few CPU minutes) or mlreed (the REED authors' code's own REED values, with --aux reed-*)")
     train.add_argument("--teacher", help=_method_help("teacher", "oracle", "who labels the queries"))
     train.add_argument("--sampler", help=_method_help("sampler", "disagreement", "query sampler"))
     train.add_argument("--feedback", type=int, help=_field_help("pebble.feedback", "M follows the paper's table"))
@@ -99,6 +99,9 @@ def _parser() -> argparse.ArgumentParser:
     prefs.add_argument("run_dir", help="a run directory")
     prefs.add_argument("--export", metavar="FILE.npz", help="write every query and label to one .npz file "
                        "(a --teacher human run adds who answered each query, and how fast)")
+    prefs.add_argument("--include-gold", action="store_true",
+                       help="with --export, a --teacher human run with human.gold_per_session: add the answered gold "
+                       "queries (never trained on) after the log's, and a boolean gold column")
     prefs.add_argument("--teacher-fit", action="store_true",
                        help="a --teacher human run: the B-Pref teacher scalars (beta, mistake rate, equal threshold, "
                        "gamma) and the left/right bias that best explain each labeller")
@@ -113,6 +116,11 @@ def _parser() -> argparse.ArgumentParser:
     label.add_argument("--public-url", metavar="URL", help="the URL labellers open (printed with the token; its host and origin are allowed), e.g. behind a TLS proxy; default: this machine's name for --host 0.0.0.0")
     label.add_argument("--relabel", action="store_true", help="offline relabelling: every query asks for one more labeller's answer")
     label.add_argument("--export", metavar="FILE.npz", help="write every answered query (as preferences --export) and exit")
+    label.add_argument("--include-gold", action="store_true", help="with --export: the gold queries too (human.gold_per_session; "
+                       "left out by default, as they were never trained on), with a boolean gold column")
+    label.add_argument("--stats", action="store_true", help="print each labeller's answers, skips, equal answers, median seconds "
+                       "per label, accuracy on the gold queries (human.gold_per_session) with its 95%% Wilson interval and "
+                       "agreement with the other labellers, and exit")
 
     report = sub.add_parser("report", help="tables and figures (normalised returns, curves, stability, reuse) of runs")
     report.add_argument("runs_dir", nargs="+", metavar="RUNS",
@@ -232,9 +240,9 @@ def _preferences(args: argparse.Namespace) -> int:
 
         teacher_fit_command(run_dir)
     if args.export:
-        from reedrl.human.export import answer_columns
+        from reedrl.human.export import export_log
 
-        dataset.export_npz(Path(args.export), extra=answer_columns(run_dir.path, dataset))
+        export_log(run_dir.path, dataset, Path(args.export), include_gold=args.include_gold)
         print(f"exported: {args.export}")
     return 0
 
@@ -302,7 +310,8 @@ def _main(args: argparse.Namespace) -> int:
 
             return label_command(Path(args.run_dir), args.host, args.port, args.token, args.relabel,
                                  Path(args.export) if args.export else None, new_token=args.new_token,
-                                 public=args.public_url, invite=args.invite)
+                                 public=args.public_url, invite=args.invite, stats=args.stats,
+                                 include_gold=args.include_gold)
         if args.command == "sweep":
             from reedrl.sweeps.runner import sweep_command
 

@@ -100,6 +100,33 @@ def stratified_counts(runs: int, tasks: int, reps: int, rng: np.random.Generator
     return counts.reshape(reps, tasks, runs).transpose(0, 2, 1)
 
 
+def wilson_interval(successes: int, trials: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion ``successes / trials`` (Wilson 1927).
+
+    Unlike the normal ("Wald") interval it stays inside [0, 1] and keeps close to its nominal
+    coverage for the few dozen trials of a labeller's gold queries, also at 0 or ``trials``
+    successes (where the Wald interval collapses to a point). Raises :class:`ConfigError` for
+    ``trials < 1`` or ``successes`` outside ``[0, trials]``.
+    """
+    if isinstance(trials, bool) or int(trials) != trials or trials < 1:
+        raise ConfigError(f"wilson_interval: trials must be a positive integer, got {trials!r}")
+    if isinstance(successes, bool) or int(successes) != successes or not 0 <= successes <= trials:
+        raise ConfigError(f"wilson_interval: successes must be an integer in [0, {trials}], got {successes!r}")
+    if not 0.0 < confidence < 1.0:
+        raise ConfigError(f"wilson_interval: confidence must be in (0, 1), got {confidence!r}")
+    from statistics import NormalDist
+
+    z = NormalDist().inv_cdf(0.5 + confidence / 2.0)
+    n, p = float(trials), successes / float(trials)
+    denominator = 1.0 + z * z / n
+    centre = (p + z * z / (2.0 * n)) / denominator
+    half = z / denominator * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
+    # At p = 0 (or 1) the bound is 0 (or 1) in exact arithmetic: set it, not its rounding error.
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == trials else min(1.0, centre + half)
+    return low, high
+
+
 def _percentile_interval(replicates: np.ndarray, confidence: float) -> tuple[np.ndarray, np.ndarray]:
     alpha = 100.0 * (1.0 - confidence) / 2.0  # arch's "percentile" method, which rliable uses
     low, high = np.percentile(replicates, [alpha, 100.0 - alpha], axis=0)
