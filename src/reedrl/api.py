@@ -118,7 +118,7 @@ def train(
 
     ``task``: a task name (``walker-walk``), a gymnasium id (``gym/Hopper-v5``) or a factory
     (``"mypkg.envs:make_env"``). ``algo``: ``pebble`` (default), ``prefppo``, ``sac``, ``ppo``;
-    ``aux``: ``none``, ``reed-contrastive``, ...; ``profile``: ``paper``, ``bpref``, ``demo``.
+    ``aux``: ``none``, ``reed-contrastive``, ...; ``profile``: ``paper``, ``bpref``, ``demo``, ``mlreed``.
     ``options`` as in :func:`configure` (``feedback=100, steps=20_000, teacher="mistake"``).
     The run directory is ``out/name`` (default ``TASK-ALGO-sSEED``), as the CLI's.
     """

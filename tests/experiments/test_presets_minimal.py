@@ -9,8 +9,9 @@ from reedrl.runs.presets import TASK_PRESETS, preset_layers
 
 TASKS = [*TASK_PRESETS, "toy/point-reach", "dmc/cartpole-swingup", "metaworld/reach-v3", "gym/Hopper-v5", "gym/Pendulum-v1"]
 CONTEXTS = list(itertools.product(
-    TASKS, ["sac", "pebble", "ppo", "prefppo"], ["paper", "bpref", "demo"],
-    [("none", False), ("reed-contrastive", False), ("none", True), ("image-aug-contrastive", True)], ["bt", "surf", "mrn"],
+    TASKS, ["sac", "pebble", "ppo", "prefppo"], ["paper", "bpref", "demo", "mlreed"],
+    [("none", False), ("reed-contrastive", False), ("reed-distillation", False), ("none", True),
+     ("image-aug-contrastive", True)], ["bt", "surf", "mrn"],
 ))
 
 

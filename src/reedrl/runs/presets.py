@@ -254,6 +254,116 @@ BPREF_PPO_BASELINE_PRESETS: dict[str, dict[str, Any]] = {
     "metaworld/sweep-into-v3": {"steps": 4_000_000, "ppo.learning_rate": 3e-5},  # scripts/sweep_into/run_ppo.sh
 }
 
+# Profile ``mlreed``: the REED authors' public code's own values (apple/ml-reed aa72b74; paths
+# below are in that repository) where they differ from what the paper profile resolves, for
+# runs with --aux reed-* on state observations. ml-reed's launcher
+# (reed/experiments/run_preference_experiment.py run_experiment) composes reed/experiment_configs/train_REED.yaml
+# (+ agent/sac.yaml) with the task file's `pebble` section and its `contrastive_reed` or
+# `distillation_reed` section (the objective of --aux); reward_train_batch =
+# preference_dataset_update_size = max_feedback / 10 (DMC) or / 200 (MetaWorld) is the paper's M
+# and reedrl's reward.batch_size=null. Only REED and reward-model values are set here; the rest
+# stays the paper profile's. The applied rows are MLREED_REED_PRESETS[objective][task].
+#
+# Not set: values the paper profile keeps because they are not REED or reward-model values --
+#   SAC batch: ml-reed reed/experiment_configs/agent/sac.yaml agent.params.batch_size 1024 (DMC), reed/experiment_configs/tasks/<metaworld task>.yaml
+#     pebble.agent.params.batch_size 512 (reedrl: Paper T3, 512 DMC / 1024 MetaWorld);
+#   segment length: ml-reed reed/experiment_configs/train_REED.yaml segment_size 50 on MetaWorld too (reedrl: Paper T4, 25);
+#   steps: ml-reed reed/experiment_configs/tasks/drawer_open.yaml pebble.num_train_steps 1000000 (reedrl: Paper T3, 500k);
+#   the launcher's MetaWorld action_repeat=5 (read by BPref/train_PEBBLE.py only, not by REED's
+#     loop) and its env names (MetaWorld v2; reedrl v3).
+# Not mapped (ml-reed keys with no reedrl field):
+#   with_batch_norm (MetaWorld sections: true; only the k-step state network reads it, i.e.
+#     sweep-into's contrastive REED: BatchNorm after the trunk, g_d and h_pro);
+#   the distillation prediction head's shape: ml-reed reed/models/self_predictive_representations_model.py
+#     StateActionSelfPredictiveRepresentationsNetwork: Linear(c, c/8 if c > 16 else c, no bias),
+#     BatchNorm1d, ReLU, Linear(., c) (reedrl: one Linear(c, c));
+#   the k-step network: ml-reed rolls the latent forward k steps with each action and compares every
+#     step (StateActionKStepSelfPredictiveRepresentationsNetwork); reedrl's reed.k pairs (s_t, a_t)
+#     with s_{t+k};
+#   the reward early stop, hard-coded: ml-reed reed/models/reward_model.py `np.mean(ensemble_accuracies[epoch])
+#     >= 0.97` (reedrl reward.stop_accuracy 0.97 with `>`: unequal only at exactly 0.97);
+#   keys read by nothing in REED's loop: normalize_states (MetaWorld distillation: true),
+#     gaussian_noise_states_prob, feature_dropout, joint_learning, self_future_consistency_pretrain;
+#     self_future_consistency_projection_size / _architecture / _num_hidden_layers (image networks
+#     only); temperature 0. of the distillation sections (no temperature in that loss).
+_MLREED_COMPARISON = {
+    # ml-reed reed/experiment_configs/train_REED.yaml self_future_consistency_comparison_hidden_size (no task file sets it):
+    # the k = 1 state network's consistency_comparison_dim (reed/algorithms/reed.py construct_sfc_ensemble)
+    "reed.comparison_units": 256,
+}
+_MLREED_METAWORLD_CONTRASTIVE = {
+    **_MLREED_COMPARISON,
+    "reed.temperature": 0.1,  # ml-reed reed/experiment_configs/tasks/<task>.yaml contrastive_reed.temperature
+    "reward.state_embed_size": 10,  # ml-reed reed/experiment_configs/tasks/<task>.yaml contrastive_reed.reward_state_embed_dim
+    "reed.every_n_updates": 4,  # ml-reed reed/experiment_configs/tasks/<task>.yaml contrastive_reed.sfc_train_interval
+}
+_MLREED_METAWORLD_DISTILLATION = {
+    **_MLREED_COMPARISON,
+    "reed.lr": 5e-5,  # ml-reed reed/experiment_configs/tasks/<task>.yaml distillation_reed.self_future_consistency_lr
+    "reed.epochs": 20,  # ml-reed reed/experiment_configs/tasks/<task>.yaml distillation_reed.self_future_consistency_epochs
+    "reed.batch_size": 256,  # ml-reed reed/experiment_configs/tasks/<task>.yaml distillation_reed.self_future_consistency_batch
+    "reward.state_embed_size": 39,  # ml-reed reed/experiment_configs/tasks/<task>.yaml distillation_reed.reward_state_embed_dim
+    "reed.every_n_updates": 4,  # ml-reed reed/experiment_configs/tasks/<task>.yaml distillation_reed.sfc_train_interval
+}
+MLREED_TASK_FILES: dict[str, str] = {
+    "dmc/walker-walk": "walker_walk", "dmc/cheetah-run": "cheetah_run", "dmc/quadruped-walk": "quadruped_walk",
+    "metaworld/button-press-v3": "button_press", "metaworld/sweep-into-v3": "sweep_into",
+    "metaworld/drawer-open-v3": "drawer_open", "metaworld/drawer-close-v3": "drawer_close",
+    "metaworld/window-open-v3": "window_open", "metaworld/door-open-v3": "door_open",
+}
+"""reedrl task -> ml-reed's task config, reed/experiment_configs/tasks/<name>.yaml (the
+launcher's TASK_TO_CONFIG): the tasks ``--profile mlreed`` has values for."""
+_METAWORLD_MLREED = [task for task in MLREED_TASK_FILES if task.startswith("metaworld/") and task != "metaworld/sweep-into-v3"]
+MLREED_REED_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "contrastive": {  # --aux reed-contrastive: the task files' contrastive_reed sections
+        "dmc/walker-walk": {
+            **_MLREED_COMPARISON,
+            "reed.temperature": 0.5,  # ml-reed reed/experiment_configs/tasks/walker_walk.yaml contrastive_reed.temperature
+        },
+        "dmc/cheetah-run": {
+            **_MLREED_COMPARISON,
+            "reed.temperature": 0.5,  # ml-reed reed/experiment_configs/tasks/cheetah_run.yaml contrastive_reed.temperature
+        },
+        "dmc/quadruped-walk": {
+            **_MLREED_COMPARISON,
+            "reed.temperature": 0.5,  # ml-reed reed/experiment_configs/tasks/quadruped_walk.yaml contrastive_reed.temperature
+        },
+        # button_press, drawer_open, drawer_close, window_open, door_open.yaml: one contrastive_reed section
+        **{task: _MLREED_METAWORLD_CONTRASTIVE for task in _METAWORLD_MLREED},
+        "metaworld/sweep-into-v3": {
+            "reed.temperature": 0.1,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml contrastive_reed.temperature
+            "reward.state_embed_size": 10,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml contrastive_reed.reward_state_embed_dim
+            "reed.every_n_updates": 4,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml contrastive_reed.sfc_train_interval (Paper App. H: 5)
+            "reed.k": 10,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml contrastive_reed.k_step_future_predictions (Paper T5: 1)
+            # k > 1 builds the k-step state network, which reads consistency_comparison_dim (reed/algorithms/reed.py
+            # construct_sfc_ensemble), a key train_REED.yaml lacks: as released the run stops there. 32 is
+            # that network's constructor default (reed/models/self_predictive_representations_model.py
+            # StateActionKStepSelfPredictiveRepresentationsNetwork), as ../shared/bench/mlreed-learning fills
+            # the other missing keys.
+            "reed.comparison_units": 32,
+        },
+    },
+    "distillation": {  # --aux reed-distillation: the task files' distillation_reed sections
+        # walker_walk, cheetah_run, quadruped_walk.yaml distillation_reed: the paper's T5/T6 rows but the width
+        "dmc/walker-walk": _MLREED_COMPARISON,
+        "dmc/cheetah-run": _MLREED_COMPARISON,
+        "dmc/quadruped-walk": _MLREED_COMPARISON,
+        # button_press, drawer_open, drawer_close, window_open, door_open.yaml: one distillation_reed section
+        **{task: _MLREED_METAWORLD_DISTILLATION for task in _METAWORLD_MLREED},
+        "metaworld/sweep-into-v3": {
+            **_MLREED_COMPARISON,
+            "reed.lr": 1e-4,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml distillation_reed.self_future_consistency_lr
+            "reed.epochs": 20,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml distillation_reed.self_future_consistency_epochs
+            "reed.batch_size": 128,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml distillation_reed.self_future_consistency_batch
+            "reward.state_embed_size": 78,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml distillation_reed.reward_state_embed_dim
+            "reward.action_embed_size": 12,  # ml-reed reed/experiment_configs/tasks/sweep_into.yaml distillation_reed.reward_action_embed_dim
+            # ml-reed reed/experiment_configs/tasks/sweep_into.yaml distillation_reed sets no sfc_train_interval: train_REED.yaml's 1
+            # (reedrl's paper profile: Paper App. H, every 5th)
+            "reed.every_n_updates": 1,
+        },
+    },
+}
+
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {},
     "bpref": {},  # B-Pref's PrefPPO settings: BPREF_PPO_PRESETS (PPO runs only)
@@ -280,8 +390,12 @@ PROFILES: dict[str, dict[str, Any]] = {
         "reed.optimizer": "adam",
         "reed.lr": 1e-4,
     },
+    # The REED authors' code's values (apple/ml-reed) for --aux reed-* on state observations:
+    # MLREED_REED_PRESETS, per objective and task (runs without REED are the paper profile's).
+    "mlreed": {},
 }
-"""Named bundles of overrides: ``paper`` (default, the paper's settings) and ``demo``."""
+"""Named bundles of overrides: ``paper`` (default, the paper's settings), ``bpref`` (B-Pref's
+PrefPPO settings), ``demo`` and ``mlreed`` (ml-reed's own REED values)."""
 
 DEMO_PPO_PROFILE: dict[str, Any] = {
     # --profile demo with --algo ppo/prefppo, after the PPO presets: the paper's 32 envs x 500
@@ -330,6 +444,9 @@ def preset_layers(
         if aux.startswith("image-aug-"):
             rows.append(("IMAGE_AUG_PRESET", IMAGE_AUG_PRESET))
     rows.append((f"PROFILES[{profile}]", PROFILES[profile]))
+    if profile == "mlreed" and aux.startswith("reed-") and not pixels:
+        objective = aux.removeprefix("reed-")
+        rows.append((f"MLREED_REED_PRESETS[{objective}][{name}]", MLREED_REED_PRESETS[objective].get(name, {})))
     if algo in ("ppo", "prefppo"):
         rows += [(f"PPO_PRESETS[{suite}]", PPO_PRESETS[suite]), (f"PPO_PRESETS[{name}]", PPO_PRESETS.get(name, {}))]
         if profile == "bpref":
@@ -367,6 +484,8 @@ def resolve_config(
     if reward_obs is not None:
         user["reward.obs"] = reward_obs
     pixels = user.get("reward.obs", "state") == "pixels"
+    if profile == "mlreed":
+        _check_mlreed(name, aux, pixels)
     layers: dict[str, Any] = {}
     for _, row in preset_layers(name, algo, profile, aux, pixels, user.get("reward_trainer", "bt")):
         layers.update(row)
@@ -394,6 +513,23 @@ def resolve_config(
     if algo in ("pebble", "prefppo"):
         config = _spendable_budget(config, suite, explicit)
     return config
+
+
+def _check_mlreed(name: str, aux: str, pixels: bool) -> None:
+    """``--profile mlreed`` holds ml-reed's REED values for its nine task configs on state
+    observations; a REED run it has no values for is refused rather than run on a mix."""
+    if pixels:
+        raise ConfigError(
+            "--profile mlreed holds ml-reed's values for state observations only (its image runs, "
+            "train_REED_images.yaml, train_PEBBLE_images.yaml and train_PEBBLE_image_augmentations.yaml, are not mapped); use --profile paper with "
+            "reward.obs=pixels"
+        )
+    if aux.startswith("reed-") and name not in MLREED_TASK_FILES:
+        tasks = ", ".join(f"{task} ({file})" for task, file in MLREED_TASK_FILES.items())
+        raise ConfigError(
+            f"--profile mlreed: ml-reed has no task config for {name} (reed/experiment_configs/tasks/ holds "
+            f"{tasks}); use --profile paper"
+        )
 
 
 _SCHEDULE_FIELDS = ("steps", "pebble.session_every", "pebble.num_seed_steps", "pebble.num_unsup_steps",
