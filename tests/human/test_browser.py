@@ -206,3 +206,24 @@ def test_both_clips_start_together_with_a_start_mark_and_loop_in_step(browser, t
         assert all(0 < w <= 100 for w in widths), widths
     finally:
         context.close()
+
+
+def test_an_answer_right_after_an_undo_keeps_the_time_spent_on_the_query(browser, toy_server) -> None:
+    """Issue 30: an answer right after an undo recorded 223 ms. The query's second answer adds
+    the time of the undone one: the time a person spent judging it."""
+    run_dir, port = toy_server
+    context, page = open_page(browser, port)
+    store = LabelStore(run_dir / "human" / "labels.sqlite")
+    try:
+        first = wait_query(page)
+        page.wait_for_timeout(1200)
+        press(page, "1")
+        second = wait_query(page, after=first)
+        page.keyboard.press("u")
+        assert wait_query(page, after=second) == first
+        press(page, "2")  # at once
+        (answer,) = store.answers()
+        assert answer["query"] == first and answer["choice"] == "right"
+        assert answer["ms"] >= 1200, answer
+    finally:
+        context.close()

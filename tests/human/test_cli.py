@@ -208,3 +208,31 @@ def test_labelling_a_run_that_is_served_already_prints_its_url(tmp_path: Path) -
         assert f"already served at http://127.0.0.1:{port}/ (process {first.pid})" in again.stdout
     finally:
         kill(first)
+
+
+def test_a_second_server_on_another_port_does_not_hide_the_first(tmp_path: Path) -> None:
+    """A trainer serves its run on one port and ``reedrl label RUN --port OTHER --invite ...`` on
+    another (the remote-study walkthrough): ``reedrl label RUN --port FIRST`` still finds the
+    first server (each server is recorded by its port)."""
+    make_store(tmp_path, queries=1).close()
+    first_port, second_port = free_port(), free_port()
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL="egl")
+
+    def label(port: int, *extra: str) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--port", str(port), *extra],
+                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+    first = label(first_port)
+    second = None
+    try:
+        wait_healthy(f"http://127.0.0.1:{first_port}", first)
+        second = label(second_port, "--invite", "alice")
+        wait_healthy(f"http://127.0.0.1:{second_port}", second)
+        again = subprocess.run([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--port", str(first_port)],
+                               env=env, capture_output=True, text=True, timeout=60)
+        assert again.returncode == 0, again.stderr
+        assert f"already served at http://127.0.0.1:{first_port}/" in again.stdout
+    finally:
+        kill(first)
+        if second is not None:
+            kill(second)

@@ -195,3 +195,24 @@ def test_every_preset_task_has_its_own_instruction_from_its_reward() -> None:
     assert "Hopper" in default_instruction("gym/Hopper-v5") and "forward speed" in default_instruction("gym/Hopper-v5").lower()
     generic = default_instruction("factory/mypkg.envs:make_env")
     assert generic.startswith("Task mypkg.envs:make_env: which of the two clips") and generic not in INSTRUCTIONS.values()
+
+
+def test_an_exposed_trainer_prints_a_url_other_machines_open_and_an_ssh_hint_with_the_token(tmp_path: Path) -> None:
+    """Issue 30: with human.host=0.0.0.0 the trainer printed http://0.0.0.0:PORT/?token=..., which
+    no other machine opens, and its SSH hint dropped the token (401). It prints this machine's
+    name (or human.public_url), and the hint keeps the token."""
+    from reedrl.human.server import free_port, public_url
+
+    for public in ("", "https://study.example.org/"):
+        messages: list[str] = []
+        port = free_port()
+        config = HumanConfig(host="0.0.0.0", port=port, public_url=public)
+        human = HumanTeacher(config, tmp_path / f"run{bool(public)}", "toy/point-reach", LENGTH, seed=0, log=messages.append)
+        try:
+            url = next(m for m in messages if m.startswith("label this run at ")).removeprefix("label this run at ")
+            base = public or public_url("0.0.0.0", port)
+            assert url == f"{base}?token={human.token}" and "0.0.0.0" not in url
+            hint = next(m for m in messages if "ssh -L" in m)
+            assert f"http://localhost:{port}/?token={human.token}" in hint
+        finally:
+            human.close()

@@ -46,11 +46,11 @@ def label_command(run_dir: Path, host: str, port: int, token: str | None, relabe
         print(f"reopened {store.reopen_all()} queries for one more labeller each", flush=True)
         store.close()
     store = open_run(run_dir)[0]  # the run directory first: a folder that is not a run is not "port in use"
-    served = live_server(store)
+    served = live_server(store, port)
     store.close()
     from reedrl.human.teacher import run_invites, run_token
 
-    if served is not None and int(served["port"]) == port and not invite:
+    if served is not None and not invite:
         # Its trainer (or another `reedrl label`) serves it already: say where, do not fail on the port.
         kept = Path(run_dir) / "human" / "token"
         link = served["url"] + (f"?token={kept.read_text().strip()}" if kept.is_file() else "")

@@ -37,6 +37,10 @@ class HumanConfig:
     and printed once when ``token`` is empty)."""
     port: int = 8765
     """TCP port of the labelling server (0: a free one, printed)."""
+    public_url: str = ""
+    """The URL labellers open, printed with the token and allowed as Host (e.g. a proxy's
+    ``https://study.example.org/``). Empty: this machine's name for a wildcard ``host``
+    (``0.0.0.0``, which opens nowhere else), else ``host``."""
     token: str = ""
     """Access token of the page (``?token=`` once, then an HttpOnly cookie). Empty: none on
     loopback, a generated one on any other host (kept in ``RUN/human/token``, owner-only; a
@@ -86,6 +90,8 @@ class HumanConfig:
             raise ConfigError(f"human.host must be a host name or IP address, got {self.host!r}")
         if isinstance(self.port, bool) or not isinstance(self.port, int) or not 0 <= self.port <= 65535:
             raise ConfigError(f"human.port must be an integer in [0, 65535], got {self.port!r}")
+        if self.public_url and not re.fullmatch(r"https?://[A-Za-z0-9.\-\[\]:]+(/[A-Za-z0-9._~/\-]*)?", self.public_url):
+            raise ConfigError(f"human.public_url must be an http:// or https:// URL with a host, got {self.public_url!r}")
         if self.token and not re.fullmatch(r"[A-Za-z0-9_\-]{16,128}", self.token):
             raise ConfigError("human.token must be 16-128 characters of [A-Za-z0-9_-]")
         for name in ("max_wait", "progress_every", "lease_s", "fps"):

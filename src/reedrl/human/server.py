@@ -47,6 +47,8 @@ MAX_BODY = 2048
 COOKIE = "reedrl_token"
 TOKEN_ENV = "REEDRL_HUMAN_TOKEN"
 """The token reaches a server process through this variable, never its command line."""
+PUBLIC_URL_ENV = "REEDRL_HUMAN_PUBLIC_URL"
+"""``human.public_url`` of the trainer that starts a server process."""
 
 
 class ServerError(ReedrlError):
@@ -408,15 +410,18 @@ def serve(run_dir: Path, host: str = "127.0.0.1", port: int = 8765, token: str |
         threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
     if announce is not None:
         announce(host, port)
-    # Where this run is served, for a later `reedrl label RUN` (which then prints it).
-    store.set_meta(server={"url": public_url(host, port, public), "port": port, "pid": os.getpid()})
+    # Where this run is served, by port (a trainer's server and a `reedrl label --port OTHER` can
+    # serve one run), for a later `reedrl label RUN --port PORT` (which then prints it).
+    servers = dict(store.meta().get("servers") or {})
+    servers[str(port)] = {"url": public_url(host, port, public), "port": port, "pid": os.getpid()}
+    store.set_meta(servers=servers)
     uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False)).run()
 
 
-def live_server(store: LabelStore) -> dict[str, Any] | None:
-    """The server recorded in ``store`` (``{"url", "port", "pid"}``) when it still answers on
-    this machine; None otherwise (none recorded, its process gone, or not listening)."""
-    served = store.meta().get("server")
+def live_server(store: LabelStore, port: int) -> dict[str, Any] | None:
+    """The server recorded in ``store`` on ``port`` (``{"url", "port", "pid"}``) when it still
+    answers on this machine; None otherwise (none recorded, its process gone, or not listening)."""
+    served = (store.meta().get("servers") or {}).get(str(port))
     if not served:
         return None
     try:
@@ -452,7 +457,7 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     try:
         serve(Path(args[0]), args[1], int(args[2]), os.environ.get(TOKEN_ENV) or None,
-              parent_pid=int(args[3]) if len(args) > 3 else None)
+              parent_pid=int(args[3]) if len(args) > 3 else None, public=os.environ.get(PUBLIC_URL_ENV) or None)
     except (ReedrlError, ConfigError) as exc:
         print(f"reedrl: error: {exc}", file=sys.stderr)
         return 2

@@ -47,7 +47,15 @@ from reedrl.data.segments import SegmentPairs, Segments
 from reedrl.errors import ConfigError
 from reedrl.human.clips import clip_workers, ffmpeg_exe, state_capture
 from reedrl.human.config import HumanConfig, is_loopback
-from reedrl.human.server import TOKEN_ENV, ServerError, check_port, free_port, require_extra
+from reedrl.human.server import (
+    PUBLIC_URL_ENV,
+    TOKEN_ENV,
+    ServerError,
+    check_port,
+    free_port,
+    public_url,
+    require_extra,
+)
 from reedrl.human.store import LabelStore, PostedQuery
 from reedrl.teachers.base import QueryContext
 from reedrl.utils.rng import derive_seed
@@ -279,14 +287,15 @@ class HumanTeacher:
     # ------------------------------------------------------------------ pieces
     @property
     def url(self) -> str:
-        host = f"[{self.config.host}]" if ":" in self.config.host else self.config.host
-        return f"http://{host}:{self.port}/"
+        """What labellers open: ``human.public_url``, else this machine's name for a wildcard host."""
+        return public_url(self.config.host, self.port, self.config.public_url or None)
 
     @property
     def _health_url(self) -> str:
         host = self.config.host
         local = is_loopback(host) or host in ("0.0.0.0", "::")
-        return f"http://127.0.0.1:{self.port}/api/health" if local else f"{self.url}api/health"
+        host = f"[{host}]" if ":" in host else host
+        return f"http://127.0.0.1:{self.port}/api/health" if local else f"http://{host}:{self.port}/api/health"
 
     def _wait(self, ids: list[int], session: int) -> None:
         self.store.set_meta(trainer_status="waiting")
@@ -373,8 +382,11 @@ class HumanTeacher:
                 time.sleep(0.25)
         env = dict(os.environ)
         env.pop(TOKEN_ENV, None)
+        env.pop(PUBLIC_URL_ENV, None)
         if self.token:
             env[TOKEN_ENV] = self.token
+        if self.config.public_url:
+            env[PUBLIC_URL_ENV] = self.config.public_url
         env.setdefault("MUJOCO_GL", "egl")
         log_path = self.run_dir / "human" / "server.log"
         with open(log_path, "ab") as server_log:
@@ -401,7 +413,9 @@ class HumanTeacher:
             else:
                 self.log(f"label this run at {self.url}")
             if not is_loopback(self.config.host):
-                self.log(f"or from your machine over SSH: ssh -L {self.port}:localhost:{self.port} THIS_HOST, then http://localhost:{self.port}/")
+                token = f"?token={self.token}" if self.token else ""
+                self.log(f"or from your machine over SSH: ssh -L {self.port}:localhost:{self.port} THIS_HOST, "
+                         f"then http://localhost:{self.port}/{token}")
 
 
 def run_invites(path: Path, names: list[str], rotate: bool = False) -> dict[str, str]:
