@@ -88,6 +88,7 @@ nav:
       - cpu-mini-spr: results/cpu-mini-spr.md
       - SURF, MRN and the combination: results/baselines.md
       - PrefPPO: results/prefppo.md
+      - Fidelity against the authors' code: results/fidelity.md
   - Speed: speed.md
   - Deviations from the paper: deviations.md
   - Design: design.md

@@ -1,0 +1,121 @@
+experiment: reed
+out_dir: /work/wt-runs/runs/mlreed-reed-contrastive/s0/mlreed
+seed: 0
+env: walker_walk
+device: cpu
+self_future_consistency_pretrain: true
+joint_learning: false
+self_future_consistency_epochs: 20
+self_future_consistency_lr: 0.001
+self_future_consistency_batch: 12
+self_future_consistency_target: next_observation
+self_future_consistency_projection_size: 20
+self_future_consistency_comparison_hidden_size: 5
+self_future_consistency_architecture: mosaic
+self_future_consistency_num_hidden_layers: 3
+self_future_consistency_optimizer: sgd
+self_future_consistency_lr_scheduler: false
+normalize_states: false
+gaussian_noise_states_prob: 0.0
+sfc_train_interval: 1
+k_step_future_predictions: 1
+with_batch_norm: false
+contrastive_sfc: true
+temperature: 0.005
+feature_dropout: 0.0
+segment_size: 50
+activation: tanh
+reward_state_embed_dim: 20
+reward_action_embed_dim: 10
+reward_hidden_embed_dim: 256
+reward_num_hidden_layers: 3
+freeze_pretrained_parameters: false
+reward_lr: 0.0003
+reward_optimizer: adam
+reward_weight_decay: 0.0
+reward_train_batch: 5
+reward_update: 50
+ensemble_size: 3
+assess_ensemble_disagreement: true
+reward_from_image_observations: false
+save_image_observations: false
+saved_image_height: 200
+saved_image_width: 200
+max_feedback: 50
+num_interact: 4000
+preference_dataset_update_size: 5
+feed_type: 1
+preference_dataset_capacity: 50
+preference_dataset_large_update_size: 10
+label_margin: 0.0
+teacher_beta: -1
+teacher_gamma: 1
+teacher_eps_mistake: 0
+teacher_eps_skip: 0
+teacher_eps_equal: 0
+action_repeat: 1
+num_seed_steps: 1000
+num_unsup_steps: 4000
+training_split_size: 0.8
+shuffle_ds: true
+num_train_steps: 50001
+replay_buffer_capacity: ${num_train_steps}
+eval_frequency: 5000
+num_eval_episodes: 5
+gradient_update: 1
+reset_update: 100
+topK: 5
+log_frequency: 10000
+log_save_tb: false
+agent:
+  name: sac
+  class: BPref.agent.sac.SACAgent
+  params:
+    obs_dim: 24
+    action_dim: 6
+    action_range:
+    - -1.0
+    - 1.0
+    device: ${device}
+    critic_cfg: ${double_q_critic}
+    actor_cfg: ${diag_gaussian_actor}
+    discount: 0.99
+    init_temperature: 0.1
+    alpha_lr: 0.0001
+    alpha_betas:
+    - 0.9
+    - 0.999
+    actor_lr: 0.0005
+    actor_betas:
+    - 0.9
+    - 0.999
+    actor_update_frequency: 1
+    critic_lr: 0.0005
+    critic_betas:
+    - 0.9
+    - 0.999
+    critic_tau: 0.005
+    critic_target_update_frequency: 2
+    batch_size: 256
+    learnable_temperature: true
+double_q_critic:
+  class: BPref.agent.critic.DoubleQCritic
+  params:
+    obs_dim: ${agent.params.obs_dim}
+    action_dim: ${agent.params.action_dim}
+    hidden_dim: 256
+    hidden_depth: 2
+diag_gaussian_actor:
+  class: BPref.agent.actor.DiagGaussianActor
+  params:
+    obs_dim: ${agent.params.obs_dim}
+    action_dim: ${agent.params.action_dim}
+    hidden_depth: 2
+    hidden_dim: 256
+    log_std_bounds:
+    - -5.0
+    - 2.0
+grayscale_images: false
+normalized_images: false
+image_encoder_architecture: pixl2r
+image_hidden_num_channels: 32
