@@ -206,3 +206,12 @@ def label_beside_an_oracle_run(out: Path, args: list[str], queries_per_session: 
             if process.poll() is None:
                 os.killpg(process.pid, signal.SIGKILL)
     return store
+
+
+def start_label(run_dir: Path, port: int, *args: str, lines: int = 1) -> tuple[subprocess.Popen, list[str]]:
+    """``reedrl label RUN --port PORT ARGS`` and the ``lines`` it prints first (URL, invitations)."""
+    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    process = subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(run_dir), "--port", str(port), *args], env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    wait_healthy(f"http://127.0.0.1:{port}", process)
+    return process, [process.stdout.readline().strip() for _ in range(lines)]

@@ -3,26 +3,13 @@ public URL, and the same progress for every labeller (issue 30)."""
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 from reedrl.human.server import free_port
 from reedrl.human.store import LabelStore
-from tests.human.helpers import SRC, kill, make_store, wait_healthy
+from tests.human.helpers import kill, make_store, start_label
 from tests.human.test_browser import press, wait_query
-
-
-def start_label(run_dir: Path, port: int, *args: str, lines: int = 1) -> tuple[subprocess.Popen, list[str]]:
-    """``reedrl label RUN --port PORT ARGS`` and the ``lines`` it prints first (URL, invitations)."""
-    env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    process = subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(run_dir), "--port", str(port), *args], env=env,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    wait_healthy(f"http://127.0.0.1:{port}", process)
-    return process, [process.stdout.readline().strip() for _ in range(lines)]
-
 
 POST_AS = """async ([path, body]) => {
   const response = await fetch(path, {method: "POST", credentials: "same-origin",

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from reedrl.human.server import free_port
-from tests.human.helpers import SRC, kill, make_store, wait_healthy
+from tests.human.helpers import SRC, kill, make_store, start_label, wait_healthy
 
 HUMAN = ["train", "toy/point-reach", "--teacher", "human", "--steps", "300",
          "--set", "pebble.num_seed_steps=100", "--set", "pebble.num_unsup_steps=100",
@@ -217,17 +217,10 @@ def test_a_second_server_on_another_port_does_not_hide_the_first(tmp_path: Path)
     make_store(tmp_path, queries=1).close()
     first_port, second_port = free_port(), free_port()
     env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL="egl")
-
-    def label(port: int, *extra: str) -> subprocess.Popen:
-        return subprocess.Popen([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--port", str(port), *extra],
-                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-
-    first = label(first_port)
+    first, _ = start_label(tmp_path, first_port)
     second = None
     try:
-        wait_healthy(f"http://127.0.0.1:{first_port}", first)
-        second = label(second_port, "--invite", "alice")
-        wait_healthy(f"http://127.0.0.1:{second_port}", second)
+        second, _ = start_label(tmp_path, second_port, "--invite", "alice")
         again = subprocess.run([sys.executable, "-m", "reedrl", "label", str(tmp_path), "--port", str(first_port)],
                                env=env, capture_output=True, text=True, timeout=60)
         assert again.returncode == 0, again.stderr

@@ -280,7 +280,8 @@ class ClipCache:
     def __init__(self, store: LabelStore, folder: Path, renderer: Renderer | RendererSpec, fps: float, workers: int = 0) -> None:
         self.store, self.folder, self.fps, self.workers = store, Path(folder), fps, workers
         self.spec = renderer if isinstance(renderer, RendererSpec) else None
-        self.renderer = renderer.build() if isinstance(renderer, RendererSpec) and not workers else renderer
+        # In-process rendering (workers=0) only: each render process builds its own from the spec.
+        self.renderer: Renderer | None = None if workers else (renderer.build() if self.spec is not None else renderer)
         if workers and self.spec is None:
             raise ValueError("a pool of render processes needs a RendererSpec (each process builds its own renderer)")
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -366,6 +367,7 @@ class ClipCache:
             return self._executor().submit(_render_clip, states, str(path), self.fps)
 
     def _render_here(self, states: np.ndarray, path: Path) -> float:
+        assert self.renderer is not None
         started = time.perf_counter()
         encode_mp4(self.renderer.render(states), path, self.fps)
         return time.perf_counter() - started
@@ -384,7 +386,7 @@ class ClipCache:
         if self.workers:
             for _ in range(self.workers):
                 pool.submit(time.sleep, 0)  # each submit starts one more process, up to ``workers``
-        else:
+        elif self.renderer is not None:
             pool.submit(self.renderer.warm)
 
     def watch(self, ahead: int = 256, every: float = 0.5) -> None:
